@@ -1,0 +1,105 @@
+"""The verification ladder behind ``hipwear verify`` (DESIGN.md §5).
+
+Each case is a function taking no arguments and returning a list of :class:`Row`. Cases are
+registered in :data:`CASES` (in the ladder's order) by the modules of this package. A row
+compares one computed quantity with its reference (analytic solution, conservation law or an
+independent numerical solution) under a tolerance justified by the discretisation error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+__all__ = ["Row", "CASES", "register", "run_all", "rows_to_table"]
+
+
+@dataclass(frozen=True)
+class Row:
+    """One verified quantity: ``passed`` is ``rel_error <= tolerance`` (and finite)."""
+
+    case: str
+    quantity: str
+    reference: float
+    value: float
+    rel_error: float
+    tolerance: float
+    passed: bool
+
+    @classmethod
+    def compare(
+        cls, case: str, quantity: str, reference: float, value: float, tolerance: float,
+        scale: float | None = None,
+    ) -> Row:
+        """Relative error ``|value − reference| / |scale or reference|``."""
+        ref = float(reference)
+        val = float(value)
+        denom = abs(scale) if scale is not None else abs(ref)
+        err = abs(val - ref) / denom if denom > 0 else abs(val - ref)
+        ok = math.isfinite(err) and err <= tolerance
+        return cls(case, quantity, ref, val, err, float(tolerance), bool(ok))
+
+    @classmethod
+    def check(cls, case: str, quantity: str, value: float, bound: float) -> Row:
+        """An inequality ``value <= bound`` reported as a row (reference 0, error = value)."""
+        val = float(value)
+        ok = math.isfinite(val) and val <= bound
+        return cls(case, quantity, 0.0, val, val, float(bound), bool(ok))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+Case = Callable[[], list[Row]]
+CASES: list[tuple[str, Case]] = []
+
+
+def register(name: str) -> Callable[[Case], Case]:
+    """Decorator adding a case to the ladder under ``name``."""
+
+    def deco(fn: Case) -> Case:
+        CASES.append((name, fn))
+        return fn
+
+    return deco
+
+
+#: Case modules, imported in the order of the ladder (DESIGN.md §5); each registers its cases.
+CASE_MODULES = ("elastic", "model", "lubrication", "wear")
+
+
+def _load_cases() -> None:
+    import importlib
+    import importlib.util
+
+    if CASES:
+        return
+    for name in CASE_MODULES:
+        full = f"{__name__}.{name}"
+        if importlib.util.find_spec(full) is not None:
+            importlib.import_module(full)
+
+
+def run_all(select: str | None = None) -> list[Row]:
+    """Run every registered case (or those whose name contains ``select``)."""
+    _load_cases()
+    rows: list[Row] = []
+    for name, fn in CASES:
+        if select and select not in name:
+            continue
+        try:
+            rows.extend(fn())
+        except Exception as exc:  # a crashing case is a failing case, reported as such
+            rows.append(Row(name, f"error: {type(exc).__name__}: {exc}", math.nan,
+                            math.nan, math.nan, 0.0, False))
+    return rows
+
+
+def rows_to_table(rows: list[Row]) -> list[list[str]]:
+    """Rows formatted as strings for a table (header first)."""
+    out = [["case", "quantity", "reference", "value", "rel. error", "tolerance", "pass"]]
+    for r in rows:
+        out.append([r.case, r.quantity, f"{r.reference:.6g}", f"{r.value:.6g}",
+                    f"{r.rel_error:.3g}", f"{r.tolerance:.3g}", "yes" if r.passed else "NO"])
+    return out
