@@ -1,0 +1,108 @@
+"""The ``hipwear`` command line (the only module that prints for users)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="hipwear: lubricated wear of hip-replacement bearings (EHL + film-dependent Archard wear).",
+)
+plot_app = typer.Typer(no_args_is_help=True, help="Draw figures.")
+app.add_typer(plot_app, name="plot")
+
+
+def _fail(message: str, code: int = 2) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def _load(config: Optional[Path], preset: Optional[str]):
+    from .config import ConfigError, load_scenario, preset as preset_scenario
+
+    try:
+        if config is None:
+            return preset_scenario(preset or "paper")
+        return load_scenario(config, preset=preset)
+    except ConfigError as exc:
+        _fail(str(exc))
+
+
+@app.command()
+def verify(
+    json_out: bool = typer.Option(False, "--json", help="Print the table as a JSON list."),
+    select: Optional[str] = typer.Option(None, "--select", "-k", help="Only cases whose name contains this."),
+) -> None:
+    """Run the verification ladder (DESIGN §5) and print case, quantity, reference, value,
+    relative error, tolerance and pass. Exit status 1 when any case fails."""
+    from .verification import rows_to_table, run_all
+
+    rows = run_all(select)
+    if json_out:
+        typer.echo(json.dumps([r.to_dict() for r in rows], indent=1, default=float))
+    else:
+        from rich.console import Console
+        from rich.table import Table
+
+        table = Table(title="hipwear verification")
+        header, *body = rows_to_table(rows)
+        for h in header:
+            table.add_column(h, overflow="fold")
+        for r in body:
+            table.add_row(*r, style=None if r[-1] == "yes" else "bold red")
+        Console(width=160).print(table)
+        n_fail = sum(not r.passed for r in rows)
+        typer.echo(f"{len(rows) - n_fail} passed, {n_fail} failed")
+    if not rows or any(not r.passed for r in rows):
+        raise typer.Exit(1)
+
+
+@plot_app.command("gait")
+def plot_gait_cmd(
+    config: Optional[Path] = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
+    out: Path = typer.Option(Path("."), "-o", "--out", help="Output directory."),
+    preset: Optional[str] = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
+) -> None:
+    """Draw the gait of a scenario: load and angular velocities over one cycle (Fig. 2)."""
+    from .model import gait_samples
+    from .plots import plot_gait
+
+    scenario = _load(config, preset)
+    samples = gait_samples(scenario)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "gait.png"
+    plot_gait(samples, path)
+    typer.echo(f"wrote {path}")
+
+
+@app.command()
+def study(
+    preset: Optional[str] = typer.Option(None, "--preset"),
+    config: Optional[Path] = typer.Option(None, "--config"),
+    out: Path = typer.Option(Path("study"), "-o", "--out"),
+) -> None:
+    """The pre-worn cup study (spherical run, Gaussian fit, pre-worn run, comparison)."""
+    typer.echo(
+        "hipwear study is not built yet.\n"
+        "Built so far: scenario configuration and presets, spherical mesh and frames, gaits,\n"
+        "cup shapes, rheology, elastic deformation (half-space and layered, DC-FFT), the\n"
+        "Reynolds discretisation and a coupled EHL step solver (steady, with cavitation and\n"
+        "boundary film). Not built yet: the transient gait cycle, the wear evolution, the fit\n"
+        "and the comparison report. Try `hipwear verify` and `hipwear plot gait`.",
+        err=True,
+    )
+    raise typer.Exit(1)
+
+
+def main() -> None:  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())

@@ -1,0 +1,436 @@
+"""Coupled elastohydrodynamic step: Reynolds, elasticity, cavitation, boundary film, load balance.
+
+One time step (or a steady state, ``dt = inf``) of DESIGN §3.1, §3.5–§3.6 is posed as a
+nonlinear complementarity problem in the cell pressures ``p`` and the eccentricity ``e``:
+
+    h = h_static − e·n + K p                      (Eq. 16–17; h_static = c + f_cup + wear)
+    Φ_i = min( −s_L,i L_i(p, h),  p_i,  s_h (h_i − h_b) ) = 0     for every cell
+    Σ_i p_i n_i A_i = W                            (Eq. 18–19)
+
+``Φ_i = 0`` says: all three are non-negative and one of them is zero. ``L_i = 0`` is the
+Reynolds equation (fluid region); ``p_i = 0`` with ``−L_i ≥ 0`` is cavitation (the Reynolds
+condition, p ≥ 0); ``h_i = h_b`` with ``−L_i ≥ 0`` is the boundary film carrying a contact
+pressure. The scales ``s_L`` and ``s_h`` turn each branch into a pressure-like quantity; they do
+not change the solution.
+
+The problem is solved by a semismooth (active-set) Newton method. Each Newton system is solved
+by GMRES with the exact Jacobian–vector product (one DC-FFT deformation evaluation per product)
+and a sparse preconditioner: the Reynolds rows use ``A + trunc(B K)`` (the product of the film
+derivative with the influence coefficients, truncated to a few cells: it decays like 1/r² where
+K decays like 1/r), the contact rows ``trunc(K)``, and the three load rows are eliminated by a
+Schur complement. The factorised preconditioner is kept and reused while it keeps working,
+which is what makes warm-started steps cheap.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..grid import SphereGrid
+from . import reynolds
+
+__all__ = [
+    "ConvergenceError",
+    "SolverSettings",
+    "StepInput",
+    "StepSolution",
+    "EHLSolver",
+]
+
+
+class ConvergenceError(RuntimeError):
+    """A step did not converge. Carries the residual history and the step's inputs."""
+
+    def __init__(self, message: str, history: list[float], inputs: dict):
+        self.history = list(history)
+        self.inputs = inputs
+        hist = ", ".join(f"{r:.3e}" for r in history[-12:])
+        super().__init__(
+            f"{message}; residual history (last {min(len(history), 12)}): [{hist}]; "
+            f"inputs: {_fmt_inputs(inputs)}"
+        )
+
+
+def _fmt_inputs(inputs: dict) -> str:
+    parts = []
+    for k, v in inputs.items():
+        if isinstance(v, np.ndarray) and v.size <= 3:
+            parts.append(f"{k}={np.array2string(v, precision=4)}")
+        elif isinstance(v, float):
+            parts.append(f"{k}={v:.4g}")
+        elif not isinstance(v, np.ndarray):
+            parts.append(f"{k}={v}")
+    return ", ".join(parts)
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Tolerances and limits of the coupled step solve."""
+
+    boundary_film: float = 20e-9  # h_b, m
+    pressure_tolerance: float = 1e-6  # max |Φ| / p_ref
+    load_tolerance: float = 1e-4  # |Σ p n A − W| / |W|
+    max_iterations: int = 60
+    truncation: int = 3  # radius (cells) of the truncated influence stencil in the preconditioner
+    gmres_rtol: float = 1e-3
+    gmres_maxiter: int = 200
+
+
+@dataclass(frozen=True, eq=False)
+class StepInput:
+    """What one step needs: the load, the motion and the current surfaces."""
+
+    load: np.ndarray  # (3,) N, the force the fluid must carry, cup frame
+    omega: np.ndarray  # (3,) rad/s, head relative to cup, cup frame
+    h_static: np.ndarray  # (nθ, nφ) m: c + f_cup + w_cup + w_head (seen by the cup mesh)
+    h_old: np.ndarray | None = None  # film at the previous step (backward Euler), m
+    dt: float = math.inf  # s; inf = steady
+
+
+@dataclass(frozen=True, eq=False)
+class StepSolution:
+    """A converged step: fields and diagnostics."""
+
+    p: np.ndarray
+    h: np.ndarray
+    deformation: np.ndarray
+    e: np.ndarray
+    viscosity: np.ndarray
+    iterations: int
+    residual_history: tuple[float, ...]
+    load_residual: float
+    h_min: float
+    h_central: float
+    p_max: float
+    contact_fraction: float
+    linear_iterations: int
+    matvecs: int
+    factorizations: int
+    seconds: float
+    extra: dict = field(default_factory=dict)
+
+
+class _Preconditioner:
+    """LU of the sparse approximate Jacobian, bordered with the three load rows."""
+
+    def __init__(self, m_pp: sp.csc_matrix, e_cols: np.ndarray, g_rows: np.ndarray):
+        self.lu = spla.splu(m_pp.tocsc(), permc_spec="COLAMD")
+        self.e_cols = e_cols
+        self.g_rows = g_rows
+        self.x_e = self.lu.solve(e_cols)
+        s = -g_rows @ self.x_e
+        self.s_inv = np.linalg.inv(s)
+        self.n = m_pp.shape[0]
+
+    def solve(self, r: np.ndarray) -> np.ndarray:
+        n = self.n
+        z = self.lu.solve(r[:n])
+        y = self.s_inv @ (r[n:] - self.g_rows @ z)
+        x = z - self.x_e @ y
+        return np.concatenate([x, y])
+
+
+class EHLSolver:
+    """The coupled step solver for one mesh, elastic model and fluid (built once)."""
+
+    def __init__(
+        self,
+        grid: SphereGrid,
+        deformation: Callable[[np.ndarray], np.ndarray],
+        kernel: np.ndarray,
+        viscosity: Callable[[np.ndarray], np.ndarray],
+        viscosity_derivative: Callable[[np.ndarray], np.ndarray],
+        settings: SolverSettings | None = None,
+    ):
+        self.grid = grid
+        self.geom = reynolds.face_geometry(grid)
+        self.deform = deformation
+        self.kernel = kernel
+        self.eta = viscosity
+        self.deta = viscosity_derivative
+        self.settings = settings or SolverSettings()
+        nt, nph = grid.shape
+        self.n = nt * nph
+        self.area_n = (self.geom.normals * self.geom.area).reshape(3, -1)  # (3, n)
+        self.normals_flat = self.geom.normals.reshape(3, -1)
+        self.k_self = float(kernel[nt - 1, nph - 1])
+        self._k_local = self._truncated_kernel(self.settings.truncation + 1)
+        self._offset_i, self._offset_j = self._index_offsets()
+        self._precond: _Preconditioner | None = None
+        self.factorizations = 0
+
+    # --- building blocks -------------------------------------------------------------------
+    def _index_offsets(self):
+        nt, nph = self.grid.shape
+        ii, jj = np.meshgrid(np.arange(nt), np.arange(nph), indexing="ij")
+        return ii.ravel(), jj.ravel()
+
+    def _truncated_kernel(self, radius: int) -> sp.csr_matrix:
+        nt, nph = self.grid.shape
+        idx = np.arange(self.n).reshape(nt, nph)
+        rows, cols, vals = [], [], []
+        for di in range(-radius, radius + 1):
+            for dj in range(-radius, radius + 1):
+                i0, i1 = max(0, -di), min(nt, nt - di)
+                j0, j1 = max(0, -dj), min(nph, nph - dj)
+                r = idx[i0:i1, j0:j1]
+                c = idx[i0 + di : i1 + di, j0 + dj : j1 + dj]
+                rows.append(r.ravel())
+                cols.append(c.ravel())
+                vals.append(np.full(r.size, self.kernel[nt - 1 + di, nph - 1 + dj]))
+        return sp.csr_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+            shape=(self.n, self.n),
+        )
+
+    def _truncate(self, m: sp.csr_matrix, radius: int) -> sp.csr_matrix:
+        coo = m.tocoo()
+        oi = self._offset_i
+        oj = self._offset_j
+        keep = (np.abs(oi[coo.row] - oi[coo.col]) <= radius) & (
+            np.abs(oj[coo.row] - oj[coo.col]) <= radius
+        )
+        return sp.csr_matrix(
+            (coo.data[keep], (coo.row[keep], coo.col[keep])), shape=m.shape
+        )
+
+    def speed(self, omega: np.ndarray) -> np.ndarray:
+        """Sliding speed |ω × R n| at the cell centres (Eq. 7–8), m/s."""
+        v = np.cross(np.asarray(omega, float), self.geom.normals, axisa=0, axisb=0, axisc=0)
+        return self.grid.radius * np.sqrt(np.sum(v * v, axis=0))
+
+    def film(self, inp: StepInput, p: np.ndarray, e: np.ndarray):
+        d = self.deform(p)
+        h = inp.h_static - np.tensordot(e, self.geom.normals, axes=1) + d
+        return h, d
+
+    def _eps(self, h: np.ndarray, speed: np.ndarray):
+        hs = np.maximum(h, 1e-3 * self.settings.boundary_film)
+        rate = speed / hs
+        eta = self.eta(rate)
+        deta = self.deta(rate)
+        eps = hs**3 / eta
+        deps = 3.0 * hs**2 / eta + hs * speed * deta / eta**2
+        return eps, deps, eta
+
+    # --- the NCP residual ------------------------------------------------------------------
+    def _evaluate(self, inp, p, e, ut, up, speed, scales):
+        h, d = self.film(inp, p, e)
+        eps, deps, eta = self._eps(h, speed)
+        lres = reynolds.residual(self.geom, p, h, eps, ut, up, inp.h_old, inp.dt)
+        s_l, s_h = scales
+        a = -s_l * lres
+        c = s_h * (h - self.settings.boundary_film)
+        phi = np.minimum(np.minimum(a, p), c)
+        load = self.area_n @ p.ravel() - inp.load
+        return dict(h=h, d=d, eps=eps, deps=deps, eta=eta, L=lres, a=a, c=c, phi=phi, load=load)
+
+    def _scales(self, inp, p, h, eps, deps, ut, up):
+        a_mat, b_mat = reynolds.jacobians(self.geom, p, h, eps, deps, ut, up, inp.dt)
+        # diagonal of B K: Σ_k B_ik K(k − i), from the few non-zeros of each row of B
+        nt, nph = self.grid.shape
+        coo = b_mat.tocoo()
+        di = self._offset_i[coo.col] - self._offset_i[coo.row]
+        dj = self._offset_j[coo.col] - self._offset_j[coo.row]
+        bk_diag = np.bincount(
+            coo.row, weights=coo.data * self.kernel[nt - 1 + di, nph - 1 + dj], minlength=self.n
+        )
+        diag = np.abs(a_mat.diagonal() + bk_diag)
+        s_l = 1.0 / np.maximum(diag, 1e-300 + 1e-12 * diag.max())
+        s_h = 1.0 / self.k_self
+        return (s_l.reshape(p.shape), s_h), a_mat, b_mat, None
+
+    # --- solve -----------------------------------------------------------------------------
+    def solve(
+        self,
+        inp: StepInput,
+        p0: np.ndarray,
+        e0: np.ndarray,
+        dry: bool = False,
+        reuse_preconditioner: bool = True,
+    ) -> StepSolution:
+        """Solve one step from the initial guess ``(p0, e0)``.
+
+        ``dry=True`` drops the Reynolds branch: a dry elastic contact with the gap held at
+        ``h ≥ h_b`` (the dry-contact limit and the Archard baseline).
+        Raises :class:`ConvergenceError` if the tolerances are not met.
+        """
+        t0 = time.perf_counter()
+        st = self.settings
+        shape = self.grid.shape
+        n = self.n
+        w_norm = float(np.linalg.norm(inp.load))
+        if not (w_norm > 0 and np.isfinite(w_norm)):
+            raise ValueError(f"step: load = {inp.load!r} N; must be a finite non-zero vector")
+        p = np.maximum(np.asarray(p0, float).copy(), 0.0)
+        e = np.asarray(e0, float).copy()
+        omega = np.asarray(inp.omega, float)
+        ut, up = reynolds.velocity_fluxes(self.grid, omega)
+        speed = self.speed(omega)
+        p_ref = max(float(p.max()), w_norm / float(self.geom.area.sum()))
+        history: list[float] = []
+        lin_its = 0
+        matvecs = 0
+        n_fact0 = self.factorizations
+        if not reuse_preconditioner:
+            self._precond = None
+
+        h, _ = self.film(inp, p, e)
+        eps, deps, _ = self._eps(h, speed)
+        scales, a_mat, b_mat, bk = self._scales(inp, p, h, eps, deps, ut, up)
+        ev = self._evaluate(inp, p, e, ut, up, speed, scales)
+        if dry:
+            ev["a"][:] = np.inf
+            ev["phi"] = np.minimum(p, ev["c"])
+
+        def merit(ev_):
+            # smooth merit: L2 norm of the scaled NCP residual and the scaled load residual
+            r_p = float(np.linalg.norm(ev_["phi"])) / p_ref
+            r_w = float(np.linalg.norm(ev_["load"])) / w_norm * math.sqrt(n)
+            return math.hypot(r_p, r_w)
+
+        it = 0
+        converged = False
+        while True:
+            res_p = float(np.abs(ev["phi"]).max()) / p_ref
+            res_w = float(np.linalg.norm(ev["load"])) / w_norm
+            history.append(max(res_p, res_w))
+            if res_p <= st.pressure_tolerance and res_w <= st.load_tolerance:
+                converged = True
+                break
+            if it >= st.max_iterations:
+                break
+            it += 1
+            # active branches
+            phi = ev["phi"].ravel()
+            a = ev["a"].ravel()
+            c = ev["c"].ravel()
+            pf = p.ravel()
+            branch = np.where(pf <= np.minimum(a, c), 1, np.where(a <= c, 0, 2))
+            if dry:
+                branch = np.where(pf <= c, 1, 2)
+            rey = branch == 0
+            cav = branch == 1
+            con = branch == 2
+            s_l = scales[0].ravel()
+            s_h = scales[1]
+            nrm = self.normals_flat  # (3, n)
+
+            # exact Jacobian-vector product
+            def matvec(x, a_mat=a_mat, b_mat=b_mat, s_l=s_l, rey=rey, cav=cav, con=con):
+                nonlocal matvecs
+                matvecs += 1
+                dp = x[:n]
+                de = x[n:]
+                dh = self.deform(dp.reshape(shape)).ravel() - de @ nrm
+                out = np.empty(n + 3)
+                r_rey = -s_l * (a_mat @ dp + b_mat @ dh)
+                out[:n] = np.where(rey, r_rey, np.where(cav, dp, s_h * dh))
+                out[n:] = self.area_n @ dp
+                return out
+
+            rhs = -np.concatenate([phi, ev["load"]])
+            op = spla.LinearOperator((n + 3, n + 3), matvec=matvec, dtype=float)
+
+            precond = self._precond
+            if precond is None or not reuse_preconditioner or getattr(precond, "stale", False):
+                precond = self._build_preconditioner(a_mat, bk, s_l, s_h, rey, cav, con, b_mat)
+                self._precond = precond
+            m_op = spla.LinearOperator((n + 3, n + 3), matvec=precond.solve, dtype=float)
+            count = [0]
+
+            def cb(_):
+                count[0] += 1
+
+            x, info = spla.gmres(
+                op, rhs, M=m_op, rtol=st.gmres_rtol, restart=60, maxiter=st.gmres_maxiter // 60 + 1,
+                callback=cb, callback_type="pr_norm",
+            )
+            lin_its += count[0]
+            if info != 0 or count[0] > 30:
+                # the stored factorisation no longer fits: refresh it now (and retry if failing)
+                precond = self._build_preconditioner(a_mat, bk, s_l, s_h, rey, cav, con, b_mat)
+                self._precond = precond
+                if info != 0:
+                    count[0] = 0
+                    x, info = spla.gmres(
+                        op, rhs, M=m_op if False else spla.LinearOperator(
+                            (n + 3, n + 3), matvec=precond.solve, dtype=float),
+                        rtol=st.gmres_rtol, restart=60, maxiter=st.gmres_maxiter // 60 + 1,
+                        callback=cb, callback_type="pr_norm",
+                    )
+                    lin_its += count[0]
+            dp = x[:n].reshape(shape)
+            de = x[n:]
+            # damped update with a backtracking line search on the merit function
+            m0 = merit(ev)
+            lam = 1.0
+            for _ in range(8):
+                p_new = np.maximum(p + lam * dp, 0.0)
+                e_new = e + lam * de
+                ev_new = self._evaluate(inp, p_new, e_new, ut, up, speed, scales)
+                if dry:
+                    ev_new["a"][:] = np.inf
+                    ev_new["phi"] = np.minimum(p_new, ev_new["c"])
+                if merit(ev_new) < (1 - 1e-4 * lam) * m0 or lam < 0.05:
+                    break
+                lam *= 0.5
+            p, e = p_new, e_new
+            p_ref = max(p_ref, float(p.max()))
+            # refresh the Jacobian (and the scales) at the new iterate
+            h = ev_new["h"]
+            eps, deps = ev_new["eps"], ev_new["deps"]
+            scales, a_mat, b_mat, bk = self._scales(inp, p, h, eps, deps, ut, up)
+            ev = self._evaluate(inp, p, e, ut, up, speed, scales)
+            if dry:
+                ev["a"][:] = np.inf
+                ev["phi"] = np.minimum(p, ev["c"])
+
+        if not converged:
+            raise ConvergenceError(
+                f"EHL step did not converge in {it} Newton iterations "
+                f"(tolerances: pressure {st.pressure_tolerance:g}, load {st.load_tolerance:g})",
+                history,
+                dict(load=np.asarray(inp.load), omega=omega, dt=float(inp.dt), dry=dry,
+                     grid=f"{shape[0]}x{shape[1]}"),
+            )
+        h = ev["h"]
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(h))):
+            raise ConvergenceError("EHL step produced non-finite fields", history, {})
+        i_c = np.unravel_index(np.argmax(p), shape)
+        return StepSolution(
+            p=p, h=h, deformation=ev["d"], e=e, viscosity=ev["eta"], iterations=it,
+            residual_history=tuple(history),
+            load_residual=float(np.linalg.norm(ev["load"])) / w_norm,
+            h_min=float(h.min()), h_central=float(h[i_c]), p_max=float(p.max()),
+            contact_fraction=float(
+                np.sum(self.geom.area[(h <= st.boundary_film * (1 + 1e-9)) & (p > 0)])
+                / max(np.sum(self.geom.area[p > 0]), 1e-300)
+            ),
+            linear_iterations=lin_its, matvecs=matvecs,
+            factorizations=self.factorizations - n_fact0,
+            seconds=time.perf_counter() - t0,
+        )
+
+    def _build_preconditioner(self, a_mat, bk, s_l, s_h, rey, cav, con, b_mat):
+        n = self.n
+        k_t = self._truncate(self._k_local, self.settings.truncation)
+        bk = self._truncate(b_mat @ self._k_local, self.settings.truncation)
+        rows_rey = sp.diags(-s_l * rey) @ (a_mat + bk)
+        rows_cav = sp.diags(cav.astype(float))
+        rows_con = sp.diags(s_h * con.astype(float)) @ k_t
+        m_pp = (rows_rey + rows_cav + rows_con).tocsc()
+        # e columns: ∂h/∂e = −n
+        nrm = self.normals_flat.T  # (n, 3)
+        e_rey = (s_l * rey)[:, None] * (b_mat @ nrm)
+        e_con = -s_h * con[:, None] * nrm
+        e_cols = e_rey + e_con
+        self.factorizations += 1
+        return _Preconditioner(m_pp, e_cols, self.area_n)

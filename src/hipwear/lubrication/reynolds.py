@@ -1,0 +1,204 @@
+"""Finite-volume Reynolds equation on the cup's hemisphere (Eq. 13, DESIGN §3.5).
+
+The equation in conservative form on the sphere of radius R,
+
+    ∇·(h³/η ∇p) = 6 ∇·(h v) + 12 ∂h/∂t,        v = ω_rel × R n,
+
+is Eq. 13 divided by R² sin²θ (for ω = (ω_x, ω_y, 0); ``v`` is a rigid rotation, so
+``∇·(h v) = v·∇h``). It is integrated over each (θ, φ) cell of the cup mesh:
+
+    L_i(p, h) = Σ_f C_f (p_nb − p_i)  −  6 Σ_f s_f h_up(f) U_f  −  12 A_i (h_i − h_i^old)/Δt
+
+* ``C_f`` are the Poiseuille face conductances: (h³/η) averaged between the two cells times
+  the face length over the centre distance (θ-faces: sinθ_f Δφ/Δθ; φ-faces: Δθ/(sinθ_i Δφ)).
+  On the rim (φ = 0, π) the pressure is zero on the face (half-cell distance); the θ-poles are
+  points of the rim with zero face length.
+* ``U_f`` is the exact integral of ``v·ν`` over face f (m²/s), so the discrete velocity field is
+  exactly divergence free, as the rigid rotation is; ``s_f = ±1`` is the outward sign and
+  ``h_up`` the film of the upwind cell (first-order upwind Couette flux).
+* Backward Euler for ∂h/∂t (``dt = inf`` gives the steady equation).
+
+Every term has units of m³/s. ``L = 0`` is the discrete Reynolds equation; the solver adds
+cavitation and the boundary film as complementarity conditions (see :mod:`.ehl`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..grid import SphereGrid
+
+__all__ = ["FaceGeometry", "face_geometry", "velocity_fluxes", "residual", "jacobians"]
+
+
+@dataclass(frozen=True, eq=False)
+class FaceGeometry:
+    """Geometric factors of the finite-volume cells of a hemisphere mesh (built once)."""
+
+    grid: SphereGrid
+    area: np.ndarray = field(repr=False)  # (nθ, nφ) exact cell areas, m²
+    normals: np.ndarray = field(repr=False)  # (3, nθ, nφ)
+    g_theta: np.ndarray = field(repr=False)  # (nθ-1,) sinθ_{i+½} Δφ/Δθ on interior θ-faces
+    g_phi: np.ndarray = field(repr=False)  # (nθ,) Δθ/(sinθ_i Δφ) on interior φ-faces
+    g_rim: np.ndarray = field(repr=False)  # (nθ,) Δθ/(sinθ_i Δφ/2) on the φ = 0, π faces
+
+
+def face_geometry(grid: SphereGrid) -> FaceGeometry:
+    if grid.periodic_phi:
+        raise ValueError("reynolds: the lubrication mesh must be the cup hemisphere (phi_span = pi)")
+    tf = grid.theta_faces[1:-1]
+    g_theta = np.sin(tf) * grid.dphi / grid.dtheta
+    g_phi = grid.dtheta / (np.sin(grid.theta) * grid.dphi)
+    return FaceGeometry(grid, grid.cell_areas(), grid.normals(), g_theta, g_phi, 2.0 * g_phi)
+
+
+def velocity_fluxes(grid: SphereGrid, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact face integrals of v·ν for v = ω × R n (Eq. 7–8 are the components of v).
+
+    Returns ``(U_theta, U_phi)`` with shapes ``(nθ+1, nφ)`` (all θ-faces, +θ direction) and
+    ``(nθ, nφ+1)`` (all φ-faces, +φ direction), in m²/s.
+    """
+    wx, wy, wz = (float(c) for c in omega)
+    r2 = grid.radius**2
+    tf, pf = grid.theta_faces, grid.phi_faces
+    # θ-face at θ_f over [φ_a, φ_b]: R² sinθ_f [ω_y (sinφ_b − sinφ_a) + ω_x (cosφ_b − cosφ_a)]
+    dsin_p = np.diff(np.sin(pf))
+    dcos_p = np.diff(np.cos(pf))
+    u_theta = r2 * np.outer(np.sin(tf), wy * dsin_p + wx * dcos_p)
+    # φ-face at φ_f over [θ_a, θ_b]:
+    #   R² [−(ω_y sinφ_f + ω_x cosφ_f)(sinθ_b − sinθ_a) + ω_z (cosθ_a − cosθ_b)]
+    dsin_t = np.diff(np.sin(tf))
+    dcos_t = -np.diff(np.cos(tf))
+    u_phi = r2 * (
+        -np.outer(dsin_t, wy * np.sin(pf) + wx * np.cos(pf)) + wz * dcos_t[:, None]
+    )
+    return u_theta, u_phi
+
+
+def _conductances(geom: FaceGeometry, eps: np.ndarray):
+    """Face conductances from the cell values ε = h³/η (arithmetic face average)."""
+    c_t = 0.5 * (eps[1:, :] + eps[:-1, :]) * geom.g_theta[:, None]
+    c_p = 0.5 * (eps[:, 1:] + eps[:, :-1]) * geom.g_phi[:, None]
+    c_r0 = eps[:, 0] * geom.g_rim
+    c_r1 = eps[:, -1] * geom.g_rim
+    return c_t, c_p, c_r0, c_r1
+
+
+def residual(
+    geom: FaceGeometry,
+    p: np.ndarray,
+    h: np.ndarray,
+    eps: np.ndarray,
+    u_theta: np.ndarray,
+    u_phi: np.ndarray,
+    h_old: np.ndarray | None,
+    dt: float,
+) -> np.ndarray:
+    """Discrete Reynolds residual ``L_i`` (m³/s) of every cell; ``eps = h³/η``."""
+    c_t, c_p, c_r0, c_r1 = _conductances(geom, eps)
+    out = np.zeros_like(p)
+    # Poiseuille: net inflow Σ C (p_nb − p_i)
+    f_t = c_t * (p[1:, :] - p[:-1, :])  # flux toward +θ is −f_t; inflow to lower cell = +f_t
+    out[:-1, :] += f_t
+    out[1:, :] -= f_t
+    f_p = c_p * (p[:, 1:] - p[:, :-1])
+    out[:, :-1] += f_p
+    out[:, 1:] -= f_p
+    out[:, 0] -= c_r0 * p[:, 0]
+    out[:, -1] -= c_r1 * p[:, -1]
+    # Couette, first-order upwind: −6 Σ_f s_f h_up U_f
+    ut = u_theta
+    h_up_t = np.where(ut[1:-1] > 0, h[:-1, :], h[1:, :])
+    q_t = h_up_t * ut[1:-1]  # flux in +θ through interior faces
+    cou = np.zeros_like(p)
+    cou[:-1, :] += q_t
+    cou[1:, :] -= q_t
+    up = u_phi
+    h_up_p = np.where(up[:, 1:-1] > 0, h[:, :-1], h[:, 1:])
+    q_p = h_up_p * up[:, 1:-1]
+    cou[:, :-1] += q_p
+    cou[:, 1:] -= q_p
+    # rim faces: the film outside is taken equal to the edge cell's (zero gradient)
+    cou[:, 0] -= h[:, 0] * up[:, 0]
+    cou[:, -1] += h[:, -1] * up[:, -1]
+    out -= 6.0 * cou
+    if h_old is not None and np.isfinite(dt):
+        out -= 12.0 * geom.area * (h - h_old) / dt
+    return out
+
+
+def jacobians(
+    geom: FaceGeometry,
+    p: np.ndarray,
+    h: np.ndarray,
+    eps: np.ndarray,
+    deps_dh: np.ndarray,
+    u_theta: np.ndarray,
+    u_phi: np.ndarray,
+    dt: float,
+) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """Sparse ``A = ∂L/∂p`` (at fixed film) and ``B = ∂L/∂h`` (5-point stencils, CSR).
+
+    ``deps_dh`` is dε/dh for ε = h³/η(γ̇(h)) (includes the shear-thinning term).
+    """
+    nt, nph = p.shape
+    n = nt * nph
+    idx = np.arange(n).reshape(nt, nph)
+    c_t, c_p, c_r0, c_r1 = _conductances(geom, eps)
+    rows, cols, vals = [], [], []
+
+    def add(r, c, v):
+        rows.append(r.ravel())
+        cols.append(c.ravel())
+        vals.append(np.broadcast_to(v, r.shape).ravel())
+
+    # --- A: Poiseuille operator -------------------------------------------------------------
+    lo, hi = idx[:-1, :], idx[1:, :]
+    add(lo, hi, c_t)
+    add(lo, lo, -c_t)
+    add(hi, lo, c_t)
+    add(hi, hi, -c_t)
+    le, ri = idx[:, :-1], idx[:, 1:]
+    add(le, ri, c_p)
+    add(le, le, -c_p)
+    add(ri, le, c_p)
+    add(ri, ri, -c_p)
+    add(idx[:, 0], idx[:, 0], -c_r0)
+    add(idx[:, -1], idx[:, -1], -c_r1)
+    a_mat = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
+    )
+
+    # --- B: derivative with respect to the film ---------------------------------------------
+    rows, cols, vals = [], [], []
+    # Poiseuille coefficients: ∂/∂h_k of C_f (p_nb − p_i), C_f = ½(ε_P + ε_N) g
+    dp_t = (p[1:, :] - p[:-1, :]) * 0.5 * geom.g_theta[:, None]
+    for k_cells, de in ((lo, deps_dh[:-1, :]), (hi, deps_dh[1:, :])):
+        add(lo, k_cells, dp_t * de)
+        add(hi, k_cells, -dp_t * de)
+    dp_p = (p[:, 1:] - p[:, :-1]) * 0.5 * geom.g_phi[:, None]
+    for k_cells, de in ((le, deps_dh[:, :-1]), (ri, deps_dh[:, 1:])):
+        add(le, k_cells, dp_p * de)
+        add(ri, k_cells, -dp_p * de)
+    add(idx[:, 0], idx[:, 0], -geom.g_rim * deps_dh[:, 0] * p[:, 0])
+    add(idx[:, -1], idx[:, -1], -geom.g_rim * deps_dh[:, -1] * p[:, -1])
+    # Couette: −6 (±U_f) on the upwind cell
+    ut = u_theta[1:-1]
+    up_t = np.where(ut > 0, lo, hi)
+    add(lo, up_t, -6.0 * ut)
+    add(hi, up_t, 6.0 * ut)
+    upf = u_phi[:, 1:-1]
+    up_p = np.where(upf > 0, le, ri)
+    add(le, up_p, -6.0 * upf)
+    add(ri, up_p, 6.0 * upf)
+    add(idx[:, 0], idx[:, 0], 6.0 * u_phi[:, 0])
+    add(idx[:, -1], idx[:, -1], -6.0 * u_phi[:, -1])
+    if np.isfinite(dt):
+        add(idx, idx, -12.0 * geom.area / dt)
+    b_mat = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
+    )
+    return a_mat, b_mat

@@ -1,0 +1,100 @@
+"""Reynolds discretisation on the sphere: conservation, Jacobians, squeeze-film closed form."""
+
+import numpy as np
+import pytest
+
+from hipwear.grid import cup_grid
+from hipwear.lubrication import reynolds
+from hipwear.verification.lubrication import (
+    squeeze_film_load,
+    squeeze_film_pressure,
+    squeeze_film_solution,
+)
+
+
+def _setup(omega=(0.3, 1.2, 0.7), seed=0):
+    g = cup_grid(12, 10, 0.018)
+    geo = reynolds.face_geometry(g)
+    rng = np.random.default_rng(seed)
+    p = rng.random(g.shape)
+    h = 1e-6 * (1 + rng.random(g.shape))
+    ut, up = reynolds.velocity_fluxes(g, np.array(omega))
+    return g, geo, rng, p, h, ut, up
+
+
+def test_velocity_fluxes_are_divergence_free():
+    # v = ω × R n is a rigid rotation: the exact face integrals must cancel in every cell
+    g, geo, _, _, _, ut, up = _setup()
+    div = (ut[1:] - ut[:-1]) + (up[:, 1:] - up[:, :-1])
+    assert np.abs(div).max() < 1e-12 * np.abs(ut).max()
+
+
+def test_velocity_flux_matches_eq8_midpoint():
+    # θ-face flux over a narrow face ≈ v_θ R sinθ_f Δφ with v_θ = −Rω_x sinφ + Rω_y cosφ (Eq. 8)
+    g = cup_grid(40, 400, 0.018)
+    wx, wy = 0.4, -1.3
+    ut, _ = reynolds.velocity_fluxes(g, np.array([wx, wy, 0.0]))
+    vt = g.radius * (-wx * np.sin(g.phi) + wy * np.cos(g.phi))
+    mid = vt[None, :] * g.radius * np.sin(g.theta_faces)[:, None] * g.dphi
+    assert np.allclose(ut, mid, rtol=1e-4, atol=1e-12 * np.abs(mid).max())
+
+
+def test_uniform_film_has_no_couette_source():
+    g, geo, _, _, _, ut, up = _setup()
+    h = np.full(g.shape, 3e-6)
+    res = reynolds.residual(geo, np.zeros(g.shape), h, h**3, ut, up, None, np.inf)
+    assert np.abs(res).max() < 1e-12 * 3e-6 * np.abs(ut).max()
+
+
+def test_jacobians_match_finite_differences():
+    g, geo, rng, p, h, ut, up = _setup()
+    eta, dt = 1e-3, 0.01
+    h_old = 0.9 * h
+    L0 = reynolds.residual(geo, p, h, h**3 / eta, ut, up, h_old, dt)
+    A, B = reynolds.jacobians(geo, p, h, h**3 / eta, 3 * h**2 / eta, ut, up, dt)
+    v = rng.random(g.shape)
+    # L is linear in p at fixed film: the difference quotient is exact up to round-off
+    fd = (reynolds.residual(geo, p + 1e-3 * v, h, h**3 / eta, ut, up, h_old, dt) - L0) / 1e-3
+    assert np.allclose(fd.ravel(), A @ v.ravel(), rtol=1e-6, atol=1e-8 * np.abs(fd).max())
+    # film perturbation 1e-12 m on 1e-6 m: second-order terms are ~1e-6 relative
+    dh = 1e-12 * v
+    h2 = h + dh
+    L1 = reynolds.residual(geo, p, h2, h2**3 / eta, ut, up, h_old, dt)
+    lin = B @ dh.ravel()
+    assert np.abs((L1 - L0).ravel() - lin).max() < 1e-5 * np.abs(lin).max()
+
+
+def test_squeeze_film_closed_form_satisfies_reynolds():
+    # independent check of the reference: finite differences of p(ψ) in the axisymmetric
+    # equation (1/sinψ) d/dψ (sinψ h³/η dp/dψ) = −12 R² ė cosψ
+    R, c, e, ed, eta = 0.018, 25e-6, 12e-6, 1e-6, 1e-3
+    psi = np.linspace(0.2, 1.3, 5)
+    d = 1e-4
+
+    def flux(s):
+        h = c - e * np.cos(s)
+        dp = (squeeze_film_pressure(np.cos(s + d), R, c, e, ed, eta)
+              - squeeze_film_pressure(np.cos(s - d), R, c, e, ed, eta)) / (2 * d)
+        return np.sin(s) * h**3 / eta * dp
+
+    lhs = (flux(psi + d) - flux(psi - d)) / (2 * d) / np.sin(psi)
+    rhs = -12 * R**2 * ed * np.cos(psi)
+    assert np.allclose(lhs, rhs, rtol=1e-5)
+    # load: quadrature of the closed-form pressure
+    from scipy.integrate import quad
+
+    w = 2 * np.pi * R**2 * quad(
+        lambda s: squeeze_film_pressure(np.cos(s), R, c, e, ed, eta) * np.cos(s) * np.sin(s),
+        0, np.pi / 2, epsabs=0, epsrel=1e-12)[0]
+    assert w == pytest.approx(squeeze_film_load(R, c, e, ed, eta), rel=1e-10)
+
+
+def test_squeeze_film_second_order_convergence():
+    errs, werrs = [], []
+    for n in (16, 32, 64):
+        _, p, p_ref, w, w_ref = squeeze_film_solution(n)
+        errs.append(np.abs(p - p_ref).max() / np.abs(p_ref).max())
+        werrs.append(abs(w / w_ref - 1))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(np.abs(orders - 2) < 0.2), orders
+    assert werrs[-1] < 2.0 / 64**2
