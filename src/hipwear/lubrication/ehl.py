@@ -245,7 +245,8 @@ class EHLSolver:
         diag = np.abs(a_mat.diagonal() + bk_diag)
         s_l = 1.0 / np.maximum(diag, 1e-300 + 1e-12 * diag.max())
         s_h = 1.0 / self.k_self
-        return (s_l.reshape(p.shape), s_h), a_mat, b_mat, None
+        coupled = np.abs(bk_diag) > 1e-4 * np.abs(a_mat.diagonal())
+        return (s_l.reshape(p.shape), s_h), a_mat, b_mat, coupled
 
     # --- solve -----------------------------------------------------------------------------
     def solve(
@@ -419,13 +420,42 @@ class EHLSolver:
             seconds=time.perf_counter() - t0,
         )
 
-    def _build_preconditioner(self, a_mat, bk, s_l, s_h, rey, cav, con, b_mat):
-        n = self.n
-        k_t = self._truncate(self._k_local, self.settings.truncation)
-        bk = self._truncate(b_mat @ self._k_local, self.settings.truncation)
+    def initial_guess(self, inp: StepInput, composite_modulus: float, clearance: float):
+        """A Hertzian start: pressure p₀√(1 − (ψR/a)²) about the load direction with the
+        equivalent radius R_x = R(R + c)/c (DESIGN §5.5), and the eccentricity that brings the
+        centre of that contact to a film of a few boundary films."""
+        w = float(np.linalg.norm(inp.load))
+        direction = np.asarray(inp.load, float) / w
+        r = self.grid.radius
+        r_x = r * (r + clearance) / clearance
+        a = (3.0 * w * r_x / (2.0 * composite_modulus)) ** (1.0 / 3.0)
+        p0 = 3.0 * w / (2.0 * np.pi * a * a)
+        cos_psi = np.tensordot(direction, self.geom.normals, axes=1)
+        psi = np.arccos(np.clip(cos_psi, -1.0, 1.0))
+        p = p0 * np.sqrt(np.clip(1.0 - (psi * r / a) ** 2, 0.0, None))
+        d = self.deform(p)
+        i_c = np.unravel_index(np.argmax(cos_psi), cos_psi.shape)
+        gap = inp.h_static[i_c] + d[i_c] - 3.0 * self.settings.boundary_film
+        return p, gap * direction
+
+    def solve_cold(self, inp: StepInput, composite_modulus: float, clearance: float,
+                   dry: bool = False) -> StepSolution:
+        """Solve without a previous solution: Hertz guess, dry contact, then the full step."""
+        p, e = self.initial_guess(inp, composite_modulus, clearance)
+        sol = self.solve(inp, p, e, dry=True, reuse_preconditioner=False)
+        if dry:
+            return sol
+        return self.solve(inp, sol.p, sol.e, reuse_preconditioner=False)
+
+    def _build_preconditioner(self, a_mat, coupled, s_l, s_h, rey, cav, con, b_mat):
+        # Only rows whose film derivative matters (elastically coupled Reynolds rows) and the
+        # contact rows carry the truncated influence stencil; elsewhere the 5-point operator.
+        r = self.settings.truncation
+        sel_bk = sp.diags((rey & coupled).astype(float))
+        bk = self._truncate(sel_bk @ b_mat @ self._k_local, r)
         rows_rey = sp.diags(-s_l * rey) @ (a_mat + bk)
         rows_cav = sp.diags(cav.astype(float))
-        rows_con = sp.diags(s_h * con.astype(float)) @ k_t
+        rows_con = self._truncate(sp.diags(s_h * con.astype(float)) @ self._k_local, r)
         m_pp = (rows_rey + rows_cav + rows_con).tocsc()
         # e columns: ∂h/∂e = −n
         nrm = self.normals_flat.T  # (n, 3)

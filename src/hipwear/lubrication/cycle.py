@@ -1,0 +1,221 @@
+"""The transient gait cycle (DESIGN §3.7): start-up, backward-Euler march, periodicity, warm starts.
+
+Step ``k`` of a cycle ends at ``t_k = k T/n`` (k = 0..n−1): it uses the load and motion at
+``t_k`` and the film of step ``k−1`` for the squeeze term (backward Euler); step 0 of a cycle uses
+the last step of the cycle before, which makes the converged cycle periodic.
+
+* The first cycle starts from the steady solution at ``t_0`` (cold Hertz → dry → EHL), then
+  marches; each step starts from the step before.
+* Later cycles (and every cycle after a wear update) start each step from the solution of the
+  same instant of the previous cycle: the geometry moved by nanometres, so Newton needs few
+  iterations.
+* A cycle is periodic when re-running it changes the per-step minimum film (and, when given,
+  the wear per cycle) by less than the tolerance, relative.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .ehl import ConvergenceError, EHLSolver, StepInput, StepSolution
+
+__all__ = ["CycleSettings", "CycleResult", "run_cycle", "run_periodic_cycle"]
+
+
+@dataclass(frozen=True)
+class CycleSettings:
+    periodicity_tolerance: float = 1e-3
+    max_cycles: int = 5
+    max_substeps: int = 4  # a step that fails is retried with 2, 4, … sub-steps (up to this many)
+
+
+@dataclass(frozen=True, eq=False)
+class CycleResult:
+    """One cycle: per-step fields (for wear) and per-step scalars."""
+
+    time: np.ndarray  # (n,) s
+    dt: float
+    p: np.ndarray  # (n, nθ, nφ) Pa
+    h: np.ndarray  # (n, nθ, nφ) m
+    e: np.ndarray  # (n, 3) m
+    h_min: np.ndarray
+    h_central: np.ndarray
+    p_max: np.ndarray
+    load_residual: np.ndarray
+    iterations: np.ndarray
+    linear_iterations: np.ndarray
+    matvecs: np.ndarray
+    contact_fraction: np.ndarray
+    seconds: np.ndarray
+    cycles: int = 1
+    periodicity_change: float = math.nan
+    history: tuple = field(default_factory=tuple)  # periodicity change after each cycle
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.time)
+
+
+def _static_at(h_static: np.ndarray, k: int) -> np.ndarray:
+    return h_static[k] if h_static.ndim == 3 else h_static
+
+
+def _solve_step(solver: EHLSolver, inp: StepInput, guess: StepSolution | None,
+                cold: tuple[float, float], settings: CycleSettings,
+                previous_inputs: StepInput | None) -> StepSolution:
+    try:
+        if guess is None:
+            return solver.solve_cold(inp, *cold)
+        return solver.solve(inp, guess.p, guess.e)
+    except ConvergenceError:
+        if previous_inputs is None or settings.max_substeps < 2 or guess is None:
+            raise
+    # retry with sub-steps, linearly interpolating load, motion and surfaces in time
+    m = 2
+    last_error: ConvergenceError | None = None
+    while m <= settings.max_substeps:
+        try:
+            sol = guess
+            h_old = inp.h_old
+            for s in range(1, m + 1):
+                f = s / m
+                sub = StepInput(
+                    load=(1 - f) * previous_inputs.load + f * inp.load,
+                    omega=(1 - f) * previous_inputs.omega + f * inp.omega,
+                    h_static=(1 - f) * previous_inputs.h_static + f * inp.h_static,
+                    h_old=h_old, dt=inp.dt / m,
+                )
+                sol = solver.solve(sub, sol.p, sol.e, reuse_preconditioner=False)
+                h_old = sol.h
+            return sol
+        except ConvergenceError as exc:
+            last_error = exc
+            m *= 2
+    assert last_error is not None
+    raise last_error
+
+
+def run_cycle(
+    solver: EHLSolver,
+    load: np.ndarray,
+    omega: np.ndarray,
+    dt: float,
+    h_static: np.ndarray,
+    cold: tuple[float, float],
+    previous: CycleResult | None = None,
+    settings: CycleSettings | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> CycleResult:
+    """March one gait cycle of ``n = len(load)`` backward-Euler steps.
+
+    ``h_static`` is ``c + f_cup + w_cup + w_head`` seen by the cup mesh, one array for all
+    steps or one per step ``(n, nθ, nφ)``; ``cold`` is ``(E′, c)`` for the Hertzian start.
+    With ``previous`` each step is warm-started from the same instant of that cycle, and the
+    first step's squeeze term uses its last film.
+    """
+    settings = settings or CycleSettings()
+    n = len(load)
+    sols: list[StepSolution] = []
+    if previous is None:
+        # start-up: the steady solution at t_0 (no squeeze term), then the first step from it
+        steady = solver.solve_cold(
+            StepInput(load=load[0], omega=omega[0], h_static=_static_at(h_static, 0)), *cold
+        )
+        h_prev = steady.h
+        guess: StepSolution | None = steady
+    else:
+        h_prev = previous.h[-1]
+        guess = None
+    prev_inp: StepInput | None = None
+    for k in range(n):
+        inp = StepInput(load=np.asarray(load[k], float), omega=np.asarray(omega[k], float),
+                        h_static=_static_at(h_static, k), h_old=h_prev, dt=dt)
+        if previous is not None:
+            guess = _PrevStep(previous.p[k], previous.e[k])
+        if prev_inp is None and previous is not None:
+            prev_inp = StepInput(load=np.asarray(load[k - 1], float),
+                                 omega=np.asarray(omega[k - 1], float),
+                                 h_static=_static_at(h_static, n - 1), h_old=None, dt=dt)
+        sol = _solve_step(solver, inp, guess, cold, settings, prev_inp)
+        sols.append(sol)
+        h_prev = sol.h
+        guess = sol
+        prev_inp = inp
+        if progress is not None:
+            progress(k + 1, n)
+    return _collect(sols, dt)
+
+
+class _PrevStep:
+    """The (p, e) of a stored step, used as a warm start."""
+
+    def __init__(self, p, e):
+        self.p = p
+        self.e = e
+
+
+def _collect(sols: list[StepSolution], dt: float, **kw) -> CycleResult:
+    n = len(sols)
+    return CycleResult(
+        time=np.arange(n) * dt, dt=dt,
+        p=np.stack([s.p for s in sols]), h=np.stack([s.h for s in sols]),
+        e=np.stack([s.e for s in sols]),
+        h_min=np.array([s.h_min for s in sols]), h_central=np.array([s.h_central for s in sols]),
+        p_max=np.array([s.p_max for s in sols]),
+        load_residual=np.array([s.load_residual for s in sols]),
+        iterations=np.array([s.iterations for s in sols]),
+        linear_iterations=np.array([s.linear_iterations for s in sols]),
+        matvecs=np.array([s.matvecs for s in sols]),
+        contact_fraction=np.array([s.contact_fraction for s in sols]),
+        seconds=np.array([s.seconds for s in sols]), **kw,
+    )
+
+
+def run_periodic_cycle(
+    solver: EHLSolver,
+    load: np.ndarray,
+    omega: np.ndarray,
+    dt: float,
+    h_static: np.ndarray,
+    cold: tuple[float, float],
+    previous: CycleResult | None = None,
+    settings: CycleSettings | None = None,
+    cycle_wear: Callable[[CycleResult], float] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> CycleResult:
+    """Repeat :func:`run_cycle` until it is periodic (DESIGN §3.7).
+
+    The change between consecutive cycles is ``max_k |Δh_min,k| / h_min,k`` and, with
+    ``cycle_wear``, also ``|Δ wear| / wear``. Raises :class:`ConvergenceError` when
+    ``max_cycles`` are not enough.
+    """
+    settings = settings or CycleSettings()
+    history: list[float] = []
+    cur = run_cycle(solver, load, omega, dt, h_static, cold, previous, settings, progress)
+    ref = previous
+    cycles = 1
+    while True:
+        if ref is not None:
+            change = float(np.max(np.abs(cur.h_min - ref.h_min) / ref.h_min))
+            if cycle_wear is not None:
+                w0, w1 = cycle_wear(ref), cycle_wear(cur)
+                change = max(change, abs(w1 - w0) / max(abs(w0), 1e-300))
+            history.append(change)
+            if change <= settings.periodicity_tolerance:
+                break
+        if cycles >= settings.max_cycles:
+            raise ConvergenceError(
+                f"the gait cycle did not become periodic in {cycles} cycles "
+                f"(tolerance {settings.periodicity_tolerance:g})",
+                history, dict(steps=len(load), dt=dt),
+            )
+        ref = cur
+        cur = run_cycle(solver, load, omega, dt, h_static, cold, cur, settings, progress)
+        cycles += 1
+    return CycleResult(**{**cur.__dict__, "cycles": cycles,
+                          "periodicity_change": history[-1] if history else math.nan,
+                          "history": tuple(history)})
