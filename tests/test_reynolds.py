@@ -46,20 +46,22 @@ def test_uniform_film_has_no_couette_source():
     assert np.abs(res).max() < 1e-12 * 3e-6 * np.abs(ut).max()
 
 
-def test_jacobians_match_finite_differences():
+@pytest.mark.parametrize("scheme", [1, 2])
+def test_jacobians_match_finite_differences(scheme):
     g, geo, rng, p, h, ut, up = _setup()
     eta, dt = 1e-3, 0.01
     h_old = 0.9 * h
-    L0 = reynolds.residual(geo, p, h, h**3 / eta, ut, up, h_old, dt)
-    A, B = reynolds.jacobians(geo, p, h, h**3 / eta, 3 * h**2 / eta, ut, up, dt)
+    L0 = reynolds.residual(geo, p, h, h**3 / eta, ut, up, h_old, dt, scheme)
+    A, B = reynolds.jacobians(geo, p, h, h**3 / eta, 3 * h**2 / eta, ut, up, dt, scheme)
     v = rng.random(g.shape)
     # L is linear in p at fixed film: the difference quotient is exact up to round-off
-    fd = (reynolds.residual(geo, p + 1e-3 * v, h, h**3 / eta, ut, up, h_old, dt) - L0) / 1e-3
+    fd = (reynolds.residual(geo, p + 1e-3 * v, h, h**3 / eta, ut, up, h_old, dt, scheme)
+          - L0) / 1e-3
     assert np.allclose(fd.ravel(), A @ v.ravel(), rtol=1e-6, atol=1e-8 * np.abs(fd).max())
     # film perturbation 1e-12 m on 1e-6 m: second-order terms are ~1e-6 relative
     dh = 1e-12 * v
     h2 = h + dh
-    L1 = reynolds.residual(geo, p, h2, h2**3 / eta, ut, up, h_old, dt)
+    L1 = reynolds.residual(geo, p, h2, h2**3 / eta, ut, up, h_old, dt, scheme)
     lin = B @ dh.ravel()
     assert np.abs((L1 - L0).ravel() - lin).max() < 1e-5 * np.abs(lin).max()
 
@@ -98,3 +100,28 @@ def test_squeeze_film_second_order_convergence():
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(np.abs(orders - 2) < 0.2), orders
     assert werrs[-1] < 2.0 / 64**2
+
+
+def test_jacobians_on_a_patch_with_four_dirichlet_sides():
+    from hipwear.grid import patch_grid
+
+    g = patch_grid(9, 11, 0.018, (1.2, 1.9), (1.8, 2.6))
+    geo = reynolds.face_geometry(g)
+    assert geo.g_trim[0] > 0 and geo.g_trim[1] > 0
+    rng = np.random.default_rng(3)
+    p = rng.random(g.shape)
+    h = 1e-6 * (1 + rng.random(g.shape))
+    ut, up = reynolds.velocity_fluxes(g, np.array([0.3, 1.2, 0.7]))
+    eta = 1e-3
+    L0 = reynolds.residual(geo, p, h, h**3 / eta, ut, up, None, np.inf)
+    A, B = reynolds.jacobians(geo, p, h, h**3 / eta, 3 * h**2 / eta, ut, up, np.inf)
+    v = rng.random(g.shape)
+    fd = (reynolds.residual(geo, p + v, h, h**3 / eta, ut, up, None, np.inf) - L0)
+    assert np.allclose(fd.ravel(), A @ v.ravel(), rtol=1e-6, atol=1e-8 * np.abs(fd).max())
+    dh = 1e-12 * v
+    L1 = reynolds.residual(geo, p, h + dh, (h + dh)**3 / eta, ut, up, None, np.inf)
+    assert np.abs((L1 - L0).ravel() - B @ dh.ravel()).max() < 1e-5 * np.abs(B @ dh.ravel()).max()
+    # a uniform pressure leaks through all four sides: A·1 is negative on every edge cell
+    leak = (A @ np.ones(g.shape).ravel()).reshape(g.shape)
+    assert np.all(leak[0] < 0) and np.all(leak[-1] < 0)
+    assert np.all(leak[:, 0] < 0) and np.all(leak[:, -1] < 0)

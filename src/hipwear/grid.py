@@ -44,6 +44,9 @@ class SphereGrid:
     n_phi: int
     radius: float
     phi_span: float = np.pi
+    theta_min: float = 0.0
+    theta_max: float = np.pi
+    phi_min: float = 0.0
     theta: np.ndarray = field(init=False, repr=False)
     phi: np.ndarray = field(init=False, repr=False)
     theta_faces: np.ndarray = field(init=False, repr=False)
@@ -56,10 +59,15 @@ class SphereGrid:
             )
         if not (np.isfinite(self.radius) and self.radius > 0):
             raise ValueError(f"grid: radius = {self.radius!r} m; must be a positive number")
-        if self.phi_span not in (np.pi, 2 * np.pi):
-            raise ValueError(f"grid: phi_span = {self.phi_span!r}; allowed: pi or 2*pi")
-        tf = np.linspace(0.0, np.pi, self.n_theta + 1)
-        pf = np.linspace(0.0, self.phi_span, self.n_phi + 1)
+        if not (0 < self.phi_span <= 2 * np.pi):
+            raise ValueError(f"grid: phi_span = {self.phi_span!r}; allowed: 0 < phi_span <= 2*pi")
+        if not (0 <= self.theta_min < self.theta_max <= np.pi):
+            raise ValueError(
+                f"grid: theta range = [{self.theta_min!r}, {self.theta_max!r}]; "
+                "allowed: 0 <= theta_min < theta_max <= pi"
+            )
+        tf = np.linspace(self.theta_min, self.theta_max, self.n_theta + 1)
+        pf = np.linspace(self.phi_min, self.phi_min + self.phi_span, self.n_phi + 1)
         object.__setattr__(self, "theta_faces", tf)
         object.__setattr__(self, "phi_faces", pf)
         object.__setattr__(self, "theta", 0.5 * (tf[1:] + tf[:-1]))
@@ -74,7 +82,7 @@ class SphereGrid:
 
     @property
     def dtheta(self) -> float:
-        return np.pi / self.n_theta
+        return (self.theta_max - self.theta_min) / self.n_theta
 
     @property
     def dphi(self) -> float:
@@ -83,6 +91,12 @@ class SphereGrid:
     @property
     def periodic_phi(self) -> bool:
         return self.phi_span == 2 * np.pi
+
+    @property
+    def is_patch(self) -> bool:
+        """True for a mesh on part of the hemisphere (pressure zero on all four sides)."""
+        return not (self.theta_min == 0.0 and self.theta_max == np.pi and self.phi_min == 0.0
+                    and self.phi_span in (np.pi, 2 * np.pi))
 
     def mesh(self) -> tuple[np.ndarray, np.ndarray]:
         """``(θ, φ)`` of every cell centre, each of shape ``(n_theta, n_phi)``."""
@@ -111,14 +125,22 @@ class SphereGrid:
 
     def index_of(self, theta: float, phi: float) -> tuple[int, int]:
         """Indices of the cell containing the angles (rad)."""
-        i = int(np.clip(theta // self.dtheta, 0, self.n_theta - 1))
-        j = int(np.clip((phi % (2 * np.pi)) // self.dphi, 0, self.n_phi - 1))
+        i = int(np.clip((theta - self.theta_min) // self.dtheta, 0, self.n_theta - 1))
+        j = int(np.clip(((phi - self.phi_min) % (2 * np.pi)) // self.dphi, 0, self.n_phi - 1))
         return i, j
 
 
 def cup_grid(n_theta: int, n_phi: int, radius: float) -> SphereGrid:
     """The cup-frame lubrication mesh on the hemisphere φ ∈ [0, π]."""
     return SphereGrid(int(n_theta), int(n_phi), float(radius), np.pi)
+
+
+def patch_grid(n_theta: int, n_phi: int, radius: float, theta_range: tuple[float, float],
+               phi_range: tuple[float, float]) -> SphereGrid:
+    """A mesh on a (θ, φ) patch of the sphere (e.g. a ball-on-plane verification run on a
+    large sphere); the pressure is zero on all four sides."""
+    return SphereGrid(int(n_theta), int(n_phi), float(radius), float(phi_range[1] - phi_range[0]),
+                      float(theta_range[0]), float(theta_range[1]), float(phi_range[0]))
 
 
 def head_grid(n_theta: int, n_phi: int, radius: float) -> SphereGrid:
@@ -171,9 +193,12 @@ def bilinear_weights(
     if grid.periodic_phi:
         inside = np.ones(th.shape, dtype=bool)
     else:
-        inside = ph <= np.pi
+        ph = np.mod(ph - grid.phi_min, 2 * np.pi)
+        inside = ph <= grid.phi_span
+        if grid.is_patch:
+            inside &= (th >= grid.theta_min) & (th <= grid.theta_max)
     # fractional indices relative to the cell centres
-    u = th / grid.dtheta - 0.5
+    u = (th - grid.theta_min) / grid.dtheta - 0.5
     i0 = np.floor(u).astype(np.int64)
     fu = u - i0
     lo = i0 < 0

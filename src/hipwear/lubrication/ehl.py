@@ -81,6 +81,9 @@ class SolverSettings:
     truncation: int = 3  # radius (cells) of the truncated influence stencil in the preconditioner
     gmres_rtol: float = 1e-3
     gmres_maxiter: int = 200
+    # 1: first-order upwind (default). 2: minmod-limited second-order upwind; experimental: on
+    # coarse grids it can settle on the boundary-film branch (h = h_b over the whole contact)
+    couette_scheme: int = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -224,7 +227,8 @@ class EHLSolver:
     def _evaluate(self, inp, p, e, ut, up, speed, scales):
         h, d = self.film(inp, p, e)
         eps, deps, eta = self._eps(h, speed)
-        lres = reynolds.residual(self.geom, p, h, eps, ut, up, inp.h_old, inp.dt)
+        lres = reynolds.residual(self.geom, p, h, eps, ut, up, inp.h_old, inp.dt,
+                                 self.settings.couette_scheme)
         s_l, s_h = scales
         a = -s_l * lres
         c = s_h * (h - self.settings.boundary_film)
@@ -233,7 +237,8 @@ class EHLSolver:
         return dict(h=h, d=d, eps=eps, deps=deps, eta=eta, L=lres, a=a, c=c, phi=phi, load=load)
 
     def _scales(self, inp, p, h, eps, deps, ut, up):
-        a_mat, b_mat = reynolds.jacobians(self.geom, p, h, eps, deps, ut, up, inp.dt)
+        a_mat, b_mat = reynolds.jacobians(self.geom, p, h, eps, deps, ut, up, inp.dt,
+                                          self.settings.couette_scheme)
         # diagonal of B K: Σ_k B_ik K(k − i), from the few non-zeros of each row of B
         nt, nph = self.grid.shape
         coo = b_mat.tocoo()
@@ -420,7 +425,8 @@ class EHLSolver:
             seconds=time.perf_counter() - t0,
         )
 
-    def initial_guess(self, inp: StepInput, composite_modulus: float, clearance: float):
+    def initial_guess(self, inp: StepInput, composite_modulus: float, clearance: float,
+                      centre_film: float | None = None):
         """A Hertzian start: pressure p₀√(1 − (ψR/a)²) about the load direction with the
         equivalent radius R_x = R(R + c)/c (DESIGN §5.5), and the eccentricity that brings the
         centre of that contact to a film of a few boundary films."""
@@ -435,17 +441,36 @@ class EHLSolver:
         p = p0 * np.sqrt(np.clip(1.0 - (psi * r / a) ** 2, 0.0, None))
         d = self.deform(p)
         i_c = np.unravel_index(np.argmax(cos_psi), cos_psi.shape)
-        gap = inp.h_static[i_c] + d[i_c] - 3.0 * self.settings.boundary_film
+        film = 3.0 * self.settings.boundary_film if centre_film is None else centre_film
+        gap = inp.h_static[i_c] + d[i_c] - film
         return p, gap * direction
 
     def solve_cold(self, inp: StepInput, composite_modulus: float, clearance: float,
                    dry: bool = False) -> StepSolution:
-        """Solve without a previous solution: Hertz guess, dry contact, then the full step."""
-        p, e = self.initial_guess(inp, composite_modulus, clearance)
-        sol = self.solve(inp, p, e, dry=True, reuse_preconditioner=False)
+        """Solve without a previous solution.
+
+        Dry: from the Hertz guess. Lubricated: from the Hertz pressure with the centre film of
+        the Hamrock–Dowson estimate (never from the dry solution: the boundary-film model also
+        admits the dry state with h = h_b over the whole contact, and Newton started there
+        stays there; started above it, it finds the hydrodynamic film, which is the physical
+        branch whenever the fluid can carry the load above h_b).
+        """
         if dry:
-            return sol
-        return self.solve(inp, sol.p, sol.e, reuse_preconditioner=False)
+            p, e = self.initial_guess(inp, composite_modulus, clearance)
+            return self.solve(inp, p, e, dry=True, reuse_preconditioner=False)
+        r = self.grid.radius
+        r_x = r * (r + clearance) / clearance
+        w = float(np.linalg.norm(inp.load))
+        u = 0.5 * r * float(np.linalg.norm(np.cross(inp.omega, np.asarray(inp.load) / w)))
+        h_est = 2.0 * self.settings.boundary_film
+        if u > 0:
+            for _ in range(3):  # viscosity at the estimated shear rate
+                eta = float(self.eta(np.array([2.0 * u / h_est]))[0])
+                h_est = 3.34 * r_x * (eta * u / (composite_modulus * r_x)) ** 0.64 * (
+                    w / (composite_modulus * r_x**2)) ** -0.22
+        h_est = max(h_est, 2.0 * self.settings.boundary_film)
+        p, e = self.initial_guess(inp, composite_modulus, clearance, centre_film=h_est)
+        return self.solve(inp, p, e, reuse_preconditioner=False)
 
     def _build_preconditioner(self, a_mat, coupled, s_l, s_h, rey, cav, con, b_mat):
         # Only rows whose film derivative matters (elastically coupled Reynolds rows) and the

@@ -15,7 +15,8 @@ is Eq. 13 divided by R² sin²θ (for ω = (ω_x, ω_y, 0); ``v`` is a rigid rot
   points of the rim with zero face length.
 * ``U_f`` is the exact integral of ``v·ν`` over face f (m²/s), so the discrete velocity field is
   exactly divergence free, as the rigid rotation is; ``s_f = ±1`` is the outward sign and
-  ``h_up`` the film of the upwind cell (first-order upwind Couette flux).
+  ``h_f`` the upwind face film: second-order upwind with a minmod limiter by default
+  (``scheme=2``), first-order ``h_up`` with ``scheme=1``.
 * Backward Euler for ∂h/∂t (``dt = inf`` gives the steady equation).
 
 Every term has units of m³/s. ``L = 0`` is the discrete Reynolds equation; the solver adds
@@ -44,15 +45,21 @@ class FaceGeometry:
     g_theta: np.ndarray = field(repr=False)  # (nθ-1,) sinθ_{i+½} Δφ/Δθ on interior θ-faces
     g_phi: np.ndarray = field(repr=False)  # (nθ,) Δθ/(sinθ_i Δφ) on interior φ-faces
     g_rim: np.ndarray = field(repr=False)  # (nθ,) Δθ/(sinθ_i Δφ/2) on the φ = 0, π faces
+    g_trim: tuple = (0.0, 0.0)  # sinθ_b Δφ/(Δθ/2) on the θ-boundaries (0 at the poles)
 
 
 def face_geometry(grid: SphereGrid) -> FaceGeometry:
     if grid.periodic_phi:
-        raise ValueError("reynolds: the lubrication mesh must be the cup hemisphere (phi_span = pi)")
+        raise ValueError("reynolds: the lubrication mesh must be the cup hemisphere or a patch "
+                         "of it (phi_span <= pi), not the periodic head sphere")
     tf = grid.theta_faces[1:-1]
     g_theta = np.sin(tf) * grid.dphi / grid.dtheta
     g_phi = grid.dtheta / (np.sin(grid.theta) * grid.dphi)
-    return FaceGeometry(grid, grid.cell_areas(), grid.normals(), g_theta, g_phi, 2.0 * g_phi)
+    sb = [np.sin(t) if min(t, np.pi - t) > 1e-12 else 0.0
+          for t in (grid.theta_faces[0], grid.theta_faces[-1])]
+    g_trim = tuple(float(v) * grid.dphi / (0.5 * grid.dtheta) for v in sb)
+    return FaceGeometry(grid, grid.cell_areas(), grid.normals(), g_theta, g_phi, 2.0 * g_phi,
+                        g_trim)
 
 
 def velocity_fluxes(grid: SphereGrid, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -78,6 +85,60 @@ def velocity_fluxes(grid: SphereGrid, omega: np.ndarray) -> tuple[np.ndarray, np
     return u_theta, u_phi
 
 
+def _upwind_stencil(h: np.ndarray, u: np.ndarray, axis: int, scheme: int):
+    """Cells (indices along ``axis``) and weights of the film on the interior faces.
+
+    ``scheme=1``: first-order upwind, h_f = h_up. ``scheme=2``: second-order upwind with the
+    minmod limiter, h_f = h_up + ½ minmod(h_up − h_upup, h_down − h_up), which stays between
+    the neighbouring films (an unlimited linear upwind face film turns negative at the steep
+    inlet of the contact). Next to the rim it falls back to first order.
+    Returns ``[(i_up, w_up), (i_upup, w_upup), (i_down, w_down)]``, each of the faces' shape.
+    """
+    n_along = h.shape[axis]
+    f = np.arange(n_along - 1)
+    f = f[:, None] if axis == 0 else f[None, :]
+    pos = u > 0
+    i_up = np.broadcast_to(np.where(pos, f, f + 1), u.shape)
+    i_dn = np.broadcast_to(np.where(pos, f + 1, f), u.shape)
+    i_uu = np.where(pos, f - 1, f + 2)
+    valid = (i_uu >= 0) & (i_uu <= n_along - 1)
+    i_uu = np.broadcast_to(np.clip(i_uu, 0, n_along - 1), u.shape)
+    w_up = np.ones(u.shape)
+    w_uu = np.zeros(u.shape)
+    w_dn = np.zeros(u.shape)
+    if scheme == 2:
+        take = _take(h, axis)
+        a = take(i_up) - take(i_uu)
+        b = take(i_dn) - take(i_up)
+        lim = valid & (a * b > 0)
+        first = lim & (np.abs(a) <= np.abs(b))  # h_f = 1.5 h_up − 0.5 h_upup
+        second = lim & ~first  # h_f = 0.5 h_up + 0.5 h_down
+        w_up = np.where(first, 1.5, np.where(second, 0.5, 1.0))
+        w_uu = np.where(first, -0.5, 0.0)
+        w_dn = np.where(second, 0.5, 0.0)
+    elif scheme != 1:
+        raise ValueError(f"reynolds: couette_scheme = {scheme!r}; allowed: 1 or 2")
+    return [(i_up, w_up), (i_uu, w_uu), (i_dn, w_dn)]
+
+
+def _take(a: np.ndarray, axis: int):
+    if axis == 0:
+        j = np.arange(a.shape[1])[None, :]
+        return lambda i: a[i, j]
+    i0 = np.arange(a.shape[0])[:, None]
+    return lambda j: a[i0, j]
+
+
+def _face_film(h: np.ndarray, u: np.ndarray, axis: int, scheme: int) -> np.ndarray:
+    take = _take(h, axis)
+    return sum(w * take(i) for i, w in _upwind_stencil(h, u, axis, scheme))
+
+
+def _face_weights(idx: np.ndarray, h: np.ndarray, u: np.ndarray, axis: int, scheme: int):
+    take = _take(idx, axis)
+    return [(take(i), w) for i, w in _upwind_stencil(h, u, axis, scheme)]
+
+
 def _conductances(geom: FaceGeometry, eps: np.ndarray):
     """Face conductances from the cell values ε = h³/η (arithmetic face average)."""
     c_t = 0.5 * (eps[1:, :] + eps[:-1, :]) * geom.g_theta[:, None]
@@ -96,6 +157,7 @@ def residual(
     u_phi: np.ndarray,
     h_old: np.ndarray | None,
     dt: float,
+    scheme: int = 2,
 ) -> np.ndarray:
     """Discrete Reynolds residual ``L_i`` (m³/s) of every cell; ``eps = h³/η``."""
     c_t, c_p, c_r0, c_r1 = _conductances(geom, eps)
@@ -109,21 +171,24 @@ def residual(
     out[:, 1:] -= f_p
     out[:, 0] -= c_r0 * p[:, 0]
     out[:, -1] -= c_r1 * p[:, -1]
-    # Couette, first-order upwind: −6 Σ_f s_f h_up U_f
-    ut = u_theta
-    h_up_t = np.where(ut[1:-1] > 0, h[:-1, :], h[1:, :])
-    q_t = h_up_t * ut[1:-1]  # flux in +θ through interior faces
+    if geom.g_trim[0]:
+        out[0, :] -= eps[0, :] * geom.g_trim[0] * p[0, :]
+    if geom.g_trim[1]:
+        out[-1, :] -= eps[-1, :] * geom.g_trim[1] * p[-1, :]
+    # Couette: −6 Σ_f s_f h_f U_f with upwind face films
     cou = np.zeros_like(p)
+    q_t = _face_film(h, u_theta[1:-1], 0, scheme) * u_theta[1:-1]  # flux toward +θ
     cou[:-1, :] += q_t
     cou[1:, :] -= q_t
     up = u_phi
-    h_up_p = np.where(up[:, 1:-1] > 0, h[:, :-1], h[:, 1:])
-    q_p = h_up_p * up[:, 1:-1]
+    q_p = _face_film(h, up[:, 1:-1], 1, scheme) * up[:, 1:-1]
     cou[:, :-1] += q_p
     cou[:, 1:] -= q_p
     # rim faces: the film outside is taken equal to the edge cell's (zero gradient)
     cou[:, 0] -= h[:, 0] * up[:, 0]
     cou[:, -1] += h[:, -1] * up[:, -1]
+    cou[0, :] -= h[0, :] * u_theta[0, :]  # θ-boundaries: zero length at the poles
+    cou[-1, :] += h[-1, :] * u_theta[-1, :]
     out -= 6.0 * cou
     if h_old is not None and np.isfinite(dt):
         out -= 12.0 * geom.area * (h - h_old) / dt
@@ -139,6 +204,7 @@ def jacobians(
     u_theta: np.ndarray,
     u_phi: np.ndarray,
     dt: float,
+    scheme: int = 2,
 ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     """Sparse ``A = ∂L/∂p`` (at fixed film) and ``B = ∂L/∂h`` (5-point stencils, CSR).
 
@@ -168,6 +234,8 @@ def jacobians(
     add(ri, ri, -c_p)
     add(idx[:, 0], idx[:, 0], -c_r0)
     add(idx[:, -1], idx[:, -1], -c_r1)
+    add(idx[0, :], idx[0, :], -eps[0, :] * geom.g_trim[0])
+    add(idx[-1, :], idx[-1, :], -eps[-1, :] * geom.g_trim[1])
     a_mat = sp.csr_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
     )
@@ -185,17 +253,21 @@ def jacobians(
         add(ri, k_cells, -dp_p * de)
     add(idx[:, 0], idx[:, 0], -geom.g_rim * deps_dh[:, 0] * p[:, 0])
     add(idx[:, -1], idx[:, -1], -geom.g_rim * deps_dh[:, -1] * p[:, -1])
-    # Couette: −6 (±U_f) on the upwind cell
+    add(idx[0, :], idx[0, :], -geom.g_trim[0] * deps_dh[0, :] * p[0, :])
+    add(idx[-1, :], idx[-1, :], -geom.g_trim[1] * deps_dh[-1, :] * p[-1, :])
+    # Couette: −6 (±U_f) times the weights of the upwind cells in the face film
     ut = u_theta[1:-1]
-    up_t = np.where(ut > 0, lo, hi)
-    add(lo, up_t, -6.0 * ut)
-    add(hi, up_t, 6.0 * ut)
+    for cells, w in _face_weights(idx, h, ut, 0, scheme):
+        add(lo, cells, -6.0 * ut * w)
+        add(hi, cells, 6.0 * ut * w)
     upf = u_phi[:, 1:-1]
-    up_p = np.where(upf > 0, le, ri)
-    add(le, up_p, -6.0 * upf)
-    add(ri, up_p, 6.0 * upf)
+    for cells, w in _face_weights(idx, h, upf, 1, scheme):
+        add(le, cells, -6.0 * upf * w)
+        add(ri, cells, 6.0 * upf * w)
     add(idx[:, 0], idx[:, 0], 6.0 * u_phi[:, 0])
     add(idx[:, -1], idx[:, -1], -6.0 * u_phi[:, -1])
+    add(idx[0, :], idx[0, :], 6.0 * u_theta[0, :])
+    add(idx[-1, :], idx[-1, :], -6.0 * u_theta[-1, :])
     if np.isfinite(dt):
         add(idx, idx, -12.0 * geom.area / dt)
     b_mat = sp.csr_matrix(
