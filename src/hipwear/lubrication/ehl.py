@@ -218,7 +218,10 @@ class EHLSolver:
         hs = np.maximum(h, 1e-3 * self.settings.boundary_film)
         rate = speed / hs
         eta = self.eta(rate)
-        deta = self.deta(rate)
+        moving = speed > 0
+        # dη/dγ̇ is unbounded at γ̇ = 0 for a Cross fluid with β < 1; there the film derivative
+        # of ε = h³/η(|v|/h) has no shear-thinning term (|v| = 0)
+        deta = np.where(moving, self.deta(np.where(moving, rate, 1.0)), 0.0)
         eps = hs**3 / eta
         deps = 3.0 * hs**2 / eta + hs * speed * deta / eta**2
         return eps, deps, eta

@@ -9,6 +9,7 @@ independent numerical solution) under a tolerance justified by the discretisatio
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
@@ -69,14 +70,20 @@ def register(name: str) -> Callable[[Case], Case]:
 CASE_MODULES = ("elastic", "model", "lubrication", "wear")
 
 
+_LOADED: set[str] = set()
+
+
 def _load_cases() -> None:
     import importlib
     import importlib.util
 
-    if CASES:
-        return
     for name in CASE_MODULES:
+        if name in _LOADED:
+            continue
+        _LOADED.add(name)
         full = f"{__name__}.{name}"
+        if full in sys.modules:
+            continue  # already imported (and registered) directly
         if importlib.util.find_spec(full) is not None:
             importlib.import_module(full)
 

@@ -1,0 +1,179 @@
+"""From a validated :class:`~hipwear.config.Scenario` to the physics objects (built once).
+
+This is the only place where configuration meets physics: it turns the sections of a scenario
+into the mesh, the gait samples, the cup's departure from the sphere, the fluid, the elastic
+operator and the coupled step solver. Everything it returns is a frozen object or a pure
+function; nothing here reads files except through the config's own readers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import elasticity, gait as gait_mod, geometry, rheology
+from .config import (
+    AlparabolaShape as CfgAlparabola,
+    ConchoidShape as CfgConchoid,
+    EllipsoidShape as CfgEllipsoid,
+    GaussianShape as CfgGaussian,
+    MeasuredShape as CfgMeasured,
+    Scenario,
+)
+from .grid import SphereGrid, cup_grid, head_grid
+from .lubrication.cycle import CycleSettings
+from .lubrication.ehl import EHLSolver, SolverSettings
+
+__all__ = [
+    "Model",
+    "build_model",
+    "make_gait",
+    "gait_samples",
+    "make_rheology",
+    "make_elastic_model",
+    "make_cup_shape",
+    "composite_modulus",
+]
+
+
+def make_gait(scenario: Scenario):
+    """The gait object of :mod:`hipwear.gait` for the scenario's ``[gait]`` section."""
+    g = scenario.gait
+    kind = g.kind
+    if kind == "prosim":
+        return gait_mod.ProSimGait(
+            period=g.period, load_times=tuple(g.load_times), load_values=tuple(g.load_values),
+            fe_mean_deg=g.fe_mean_deg, fe_amplitude_deg=g.fe_amplitude_deg,
+            ie_amplitude_deg=g.ie_amplitude_deg,
+        )
+    if kind == "iso14242":
+        return gait_mod.ISO14242Gait(
+            period=g.period, peak_load=g.peak_load, swing_load=g.swing_load,
+            valley_load=g.valley_load, fe_max_deg=g.fe_max_deg, fe_min_deg=g.fe_min_deg,
+            aa_max_deg=g.aa_max_deg, aa_min_deg=g.aa_min_deg, ie_max_deg=g.ie_max_deg,
+            ie_min_deg=g.ie_min_deg, fe_peak_fraction=g.fe_peak_fraction,
+            aa_peak_fraction=g.aa_peak_fraction, ie_peak_fraction=g.ie_peak_fraction,
+        )
+    if kind == "constant":
+        return gait_mod.ConstantGait(load=g.load, angular_speed=g.angular_speed, axis=g.axis,
+                                     period=g.period)
+    if kind == "csv":
+        t = g.read()
+        return gait_mod.TableGait(t.time, t.load, t.fe, t.aa, t.ie, period=t.period)
+    raise ValueError(f"gait.kind = {kind!r}; allowed: prosim, iso14242, constant, csv")
+
+
+def gait_samples(scenario: Scenario, steps_per_cycle: int | None = None) -> gait_mod.GaitSamples:
+    """The gait on the solver's time steps, in the cup frame."""
+    n = int(steps_per_cycle or scenario.numerics.steps_per_cycle)
+    return gait_mod.sample_gait(make_gait(scenario), n, scenario.bearing.inclination,
+                                scenario.gait.load_frame)
+
+
+def make_rheology(scenario: Scenario):
+    f = scenario.fluid
+    if f.model == "newtonian":
+        return rheology.Newtonian(f.viscosity)
+    return rheology.Cross(f.eta_zero, f.eta_inf, f.alpha, f.beta)
+
+
+def make_cup_shape(scenario: Scenario):
+    """The cup's departure from the reference sphere as a :mod:`hipwear.geometry` shape."""
+    s = scenario.bearing.resolved_cup_shape()
+    if isinstance(s, CfgGaussian):
+        return geometry.GaussianShape(s.depth, math.radians(s.sigma_deg),
+                                      math.radians(s.theta0_deg), math.radians(s.phi0_deg))
+    if isinstance(s, CfgAlparabola):
+        return geometry.AlparabolaShape(s.alpha)
+    if isinstance(s, CfgEllipsoid):
+        return geometry.EllipsoidShape(s.radius_x, s.radius_y, s.radius_z)
+    if isinstance(s, CfgConchoid):
+        return geometry.ConchoidShape(s.a, s.b)
+    if isinstance(s, CfgMeasured):
+        m = s.read()
+        return geometry.MeasuredShape(m.theta, m.phi, m.departure)
+    return geometry.SphereShape()
+
+
+def composite_modulus(scenario: Scenario) -> float:
+    """E′ = 2 / [(1−ν₁²)/E₁ + (1−ν₂²)/E₂] of cup wall and head (DESIGN §5.4)."""
+    m = scenario.materials
+    return elasticity.composite_modulus(m.head.youngs_modulus, m.head.poisson_ratio,
+                                        m.cup.youngs_modulus, m.cup.poisson_ratio)
+
+
+def make_elastic_model(scenario: Scenario):
+    m = scenario.materials
+    if m.elastic_model == "half_space":
+        return elasticity.HalfSpaceModel.from_materials(
+            m.head.youngs_modulus, m.head.poisson_ratio, m.cup.youngs_modulus,
+            m.cup.poisson_ratio)
+    layers = [elasticity.ElasticLayer(m.cup.youngs_modulus, m.cup.poisson_ratio, m.cup.thickness)]
+    layers += [elasticity.ElasticLayer(s.youngs_modulus, s.poisson_ratio, s.thickness)
+               for s in m.support]
+    return elasticity.LayeredModel(tuple(layers), m.head.youngs_modulus, m.head.poisson_ratio)
+
+
+def solver_settings(scenario: Scenario) -> SolverSettings:
+    n = scenario.numerics
+    return SolverSettings(boundary_film=scenario.wear.boundary_film,
+                          pressure_tolerance=n.pressure_tolerance,
+                          load_tolerance=n.load_tolerance, max_iterations=n.max_iterations)
+
+
+def cycle_settings(scenario: Scenario) -> CycleSettings:
+    n = scenario.numerics
+    return CycleSettings(periodicity_tolerance=n.periodicity_tolerance, max_cycles=n.max_cycles)
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """Everything a simulation of one scenario needs, built once."""
+
+    scenario: Scenario
+    grid: SphereGrid
+    head: SphereGrid
+    samples: gait_mod.GaitSamples
+    cup_shape: object
+    cup_departure: np.ndarray = field(repr=False)
+    fluid: object = field(repr=False)
+    elastic: object = field(repr=False)
+    solver: EHLSolver = field(repr=False)
+    modulus: float = 0.0
+    clearance: float = 0.0
+
+    @property
+    def cold(self) -> tuple[float, float]:
+        """(E′, c) for the Hertzian cold start."""
+        return (self.modulus, self.clearance)
+
+    def h_static(self, w_cup: np.ndarray | None = None,
+                 w_head_seen: np.ndarray | None = None) -> np.ndarray:
+        """c + f_cup + w_cup + w_head (Eq. 16 without the eccentricity and deformation)."""
+        h = self.clearance + self.cup_departure
+        if w_cup is not None:
+            h = h + w_cup
+        if w_head_seen is not None:
+            h = h + w_head_seen
+        return h
+
+
+def build_model(scenario: Scenario, steps_per_cycle: int | None = None) -> Model:
+    """Build the mesh, gait, surfaces, fluid, elastic operator and solver of a scenario."""
+    num = scenario.numerics
+    r = scenario.bearing.head_radius
+    grid = cup_grid(num.n_theta, num.n_phi, r)
+    head = head_grid(num.n_theta, num.n_phi, r)
+    samples = gait_samples(scenario, steps_per_cycle)
+    shape = make_cup_shape(scenario)
+    th, ph = grid.mesh()
+    departure = np.asarray(shape.departure(th, ph, scenario.bearing.resolved_cup_radius), float)
+    fluid = make_rheology(scenario)
+    elastic = make_elastic_model(scenario)
+    op = elasticity.deformation_operator(elastic, grid)
+    solver = EHLSolver(grid, op, op.kernel, fluid.viscosity, fluid.derivative,
+                       solver_settings(scenario))
+    return Model(scenario, grid, head, samples, shape, departure, fluid, elastic, solver,
+                 composite_modulus(scenario), scenario.bearing.resolved_clearance)
