@@ -81,6 +81,65 @@ def plot_gait_cmd(
     typer.echo(f"wrote {path}")
 
 
+def _progress_bar(total: int, label: str):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    prog = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                    TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                    transient=False)
+    task = prog.add_task(label, total=total)
+    return prog, task
+
+
+@app.command()
+def cycle(
+    config: Optional[Path] = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
+    out: Path = typer.Option(Path("cycle"), "-o", "--out", help="Output directory."),
+    preset: Optional[str] = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
+) -> None:
+    """One periodic transient lubrication cycle: NetCDF file and figures (Figs. 8–9).
+
+    A constant gait makes it a steady solve (e.g. examples/steady.toml)."""
+    from .lubrication.ehl import ConvergenceError
+    from .model import build_model, cycle_settings
+    from .plots import plot_cycle, plot_film_contours, plot_gait, plot_ml_section
+    from .results import cycle_dataset, load_peaks, write_dataset
+    from .lubrication.cycle import run_periodic_cycle
+
+    scenario = _load(config, preset)
+    model = build_model(scenario)
+    s = model.samples
+    prog, task = _progress_bar(s.n_steps, "cycle steps")
+    done = [0]
+
+    def progress(k, n):
+        done[0] += 1
+        prog.update(task, completed=k, description=f"cycle steps (pass {1 + (done[0] - 1) // n})")
+
+    try:
+        with prog:
+            cyc = run_periodic_cycle(model.solver, s.load, s.omega, s.dt, model.h_static(),
+                                     model.cold, settings=cycle_settings(scenario),
+                                     progress=progress)
+    except ConvergenceError as exc:
+        _fail(str(exc), 3)
+    ds = cycle_dataset(model, cyc)
+    out.mkdir(parents=True, exist_ok=True)
+    path = write_dataset(ds, out / "cycle.nc")
+    from .config import save_scenario
+
+    save_scenario(scenario, out / "scenario.toml")
+    plot_gait(s, out / "gait.png")
+    plot_cycle(ds, out / "cycle.png")
+    plot_film_contours(ds, out / "film_contours.png", steps=load_peaks(s.load),
+                       roughness=scenario.wear.roughness)
+    plot_ml_section([ds], ["cycle mean"], out / "ml_section.png")
+    typer.echo(
+        f"periodic after {cyc.cycles} cycle(s); h_min over the cycle {cyc.h_min.min() * 1e9:.2f} nm, "
+        f"p_max {cyc.p_max.max() / 1e6:.2f} MPa; wrote {path} and figures in {out}"
+    )
+
+
 @app.command()
 def study(
     preset: Optional[str] = typer.Option(None, "--preset"),

@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 if TYPE_CHECKING:  # pragma: no cover
     from hipwear.gait import GaitSamples
 
-__all__ = ["plot_gait"]
+__all__ = ["plot_gait", "plot_cycle", "plot_film_contours", "plot_ml_section"]
 
 
 def plot_gait(samples: GaitSamples, path: str | Path, title: str | None = None) -> Path:
@@ -59,3 +59,89 @@ def plot_gait(samples: GaitSamples, path: str | Path, title: str | None = None) 
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
+
+
+def plot_cycle(ds, path: str | Path, title: str | None = None) -> Path:
+    """Minimum film, maximum pressure and eccentricity over one cycle (from a cycle dataset)."""
+    t = 100.0 * ds["time"].values / (ds["time"].values[1] * ds.sizes["step"])
+    fig, axes = plt.subplots(3, 1, figsize=(7.0, 8.0), sharex=True, constrained_layout=True)
+    axes[0].plot(t, ds["h_min"].values * 1e9, "k-", label="$h_{min}$")
+    axes[0].plot(t, ds["h_central"].values * 1e9, "C0--", label="$h$ at $p_{max}$")
+    axes[0].set_ylabel("film (nm)")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(t, ds["p_max"].values / 1e6, "C3-")
+    axes[1].set_ylabel("maximum pressure (MPa)")
+    e = ds["eccentricity"].values * 1e6
+    for k, name in enumerate(("x", "y", "z")):
+        axes[2].plot(t, e[:, k], label=f"$e_{name}$")
+    axes[2].plot(t, np.linalg.norm(e, axis=1), "k-", lw=2, label="$|e|$")
+    axes[2].set_ylabel("eccentricity (µm)")
+    axes[2].set_xlabel("gait cycle (%)")
+    axes[2].legend(fontsize=8, ncol=4)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_film_contours(ds, path: str | Path, steps=None, roughness: float = 40e-9,
+                       title: str | None = None) -> Path:
+    """Film-thickness contours at chosen instants (the paper's Fig. 8), with the λ = 3 line."""
+    steps = list(ds["field_step"].values if steps is None else steps)
+    n = len(steps)
+    fig, axes = plt.subplots(1, n, figsize=(5.0 * n, 4.4), constrained_layout=True, squeeze=False)
+    th = ds["theta_deg"].values
+    ph = ds["phi_deg"].values
+    period = ds["time"].values[1] * ds.sizes["step"]
+    films = [ds["film"].sel(field_step=k).values * 1e9 for k in steps]
+    # show the loaded zone: the box where the film is below 1 µm at any shown instant, padded
+    near = np.any([f < 1000.0 for f in films], axis=0)
+    ii, jj = np.nonzero(near) if near.any() else (np.arange(len(th)), np.arange(len(ph)))
+    pad = max(2, len(th) // 32)
+    si = slice(max(ii.min() - pad, 0), min(ii.max() + pad + 1, len(th)))
+    sj = slice(max(jj.min() - pad, 0), min(jj.max() + pad + 1, len(ph)))
+    top = 4 * 3 * roughness * 1e9
+    for ax, k, h in zip(axes[0], steps, films):
+        levels = np.linspace(0.0, top, 25)
+        cs = ax.contourf(ph[sj], th[si], np.minimum(h[si, sj], top), levels=levels,
+                         cmap="viridis", extend="max")
+        ax.contour(ph[sj], th[si], h[si, sj], levels=[3 * roughness * 1e9], colors="w",
+                   linewidths=1.0)
+        fig.colorbar(cs, ax=ax, label="film thickness (nm)")
+        tk = float(ds["time"].values[k])
+        ax.set_title(f"t = {100 * tk / period:.0f} % of the cycle, "
+                     f"min {np.nanmin(h):.1f} nm (white: λ = 3)", fontsize=9)
+        ax.set_xlabel("φ (degree)")
+        ax.set_ylabel("θ (degree)")
+        ax.set_aspect("equal")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_ml_section(ds_list, labels, path: str | Path, title: str | None = None) -> Path:
+    """Cycle-averaged pressure and film on the medial–lateral section θ = 90° (Fig. 9)."""
+    fig, axes = plt.subplots(2, 1, figsize=(7.0, 6.0), sharex=True, constrained_layout=True)
+    for ds, lab in zip(ds_list, labels):
+        ph = ds["phi_deg"].values
+        axes[0].plot(ph, ds["ml_pressure_mean"].values / 1e6, label=lab)
+        axes[1].plot(ph, ds["ml_film_mean"].values * 1e9, label=lab)
+    axes[0].set_ylabel("mean pressure (MPa)")
+    axes[1].set_ylabel("mean film (nm)")
+    axes[1].set_yscale("log")
+    axes[1].set_xlabel("φ on θ = 90° (degree)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
