@@ -74,7 +74,7 @@ def plot_cycle(ds, path: str | Path, title: str | None = None) -> Path:
     t = 100.0 * ds["time"].values / (ds["time"].values[1] * ds.sizes["step"])
     fig, axes = plt.subplots(3, 1, figsize=(7.0, 8.0), sharex=True, constrained_layout=True)
     axes[0].plot(t, ds["h_min"].values * 1e9, "k-", label="$h_{min}$")
-    axes[0].plot(t, ds["h_central"].values * 1e9, "C0--", label="$h$ at $p_{max}$")
+    axes[0].plot(t, ds["h_central"].values * 1e9, "C0--", label="$h_c$ (contact centre)")
     axes[0].set_ylabel("film (nm)")
     axes[0].legend(fontsize=8)
     axes[1].plot(t, ds["p_max"].values / 1e6, "C3-")

@@ -70,7 +70,7 @@ def cycle_dataset(model, cycle, field_steps: list[int] | None = None) -> xr.Data
         {
             "h_min": ("step", cycle.h_min, {"units": "m", "long_name": "minimum film"}),
             "h_central": ("step", cycle.h_central, {"units": "m",
-                                                     "long_name": "film at the pressure peak"}),
+                                                     "long_name": "film at the contact centre (load axis)"}),
             "p_max": ("step", cycle.p_max, {"units": "Pa", "long_name": "maximum pressure"}),
             "eccentricity": (("step", "component"), cycle.e, {"units": "m"}),
             "load": (("step", "component"), np.asarray(samples.load), {"units": "N"}),

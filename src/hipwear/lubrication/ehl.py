@@ -112,7 +112,7 @@ class StepSolution:
     h_min: float
     h_central: float
     p_max: float
-    contact_fraction: float
+    contact_fraction: float  # area at the boundary film / loaded area
     linear_iterations: int
     matvecs: int
     factorizations: int
@@ -413,12 +413,19 @@ class EHLSolver:
         h = ev["h"]
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(h))):
             raise ConvergenceError("EHL step produced non-finite fields", history, {})
+        # central film: at the centre of the contact, where the pressure-weighted mean normal
+        # (the load direction) meets the surface, interpolated bilinearly
+        from ..grid import cartesian_to_angles, interpolate
+
+        w_dir = (self.area_n @ p.ravel()).reshape(3, 1)
+        th_c, ph_c = cartesian_to_angles(w_dir)
+        h_centre = float(interpolate(self.grid, h, th_c, ph_c)[0])
         i_c = np.unravel_index(np.argmax(p), shape)
         return StepSolution(
             p=p, h=h, deformation=ev["d"], e=e, viscosity=ev["eta"], iterations=it,
             residual_history=tuple(history),
             load_residual=float(np.linalg.norm(ev["load"])) / w_norm,
-            h_min=float(h.min()), h_central=float(h[i_c]), p_max=float(p.max()),
+            h_min=float(h.min()), h_central=h_centre, p_max=float(p.max()),
             contact_fraction=float(
                 np.sum(self.geom.area[(h <= st.boundary_film * (1 + 1e-9)) & (p > 0)])
                 / max(np.sum(self.geom.area[p > 0]), 1e-300)
@@ -426,6 +433,7 @@ class EHLSolver:
             linear_iterations=lin_its, matvecs=matvecs,
             factorizations=self.factorizations - n_fact0,
             seconds=time.perf_counter() - t0,
+            extra={"h_at_p_max": float(h[i_c])},
         )
 
     def initial_guess(self, inp: StepInput, composite_modulus: float, clearance: float,

@@ -70,3 +70,219 @@ def case_squeeze_film() -> list[Row]:
     # second-order finite volumes: the observed order must be close to 2
     rows.append(Row.compare("squeeze film", "observed order of accuracy (pressure)", 2.0, order, 0.15))
     return rows
+
+
+# --- steady EHL against Hamrock–Dowson (DESIGN §5.4) -------------------------------------------
+CoCrMo = (210e9, 0.3)
+
+
+def hamrock_dowson_films(load, surface_speed, viscosity, r_x, modulus):
+    """Jin, Dowson & Fisher (1997) isoviscous–elastic films at ellipticity 1 (DESIGN §5.4):
+    h_min = 2.80 R_x U^0.65 W^−0.21, h_c = 3.34 R_x U^0.64 W^−0.22 with U = ηu/(E′R_x),
+    u = entraining speed = half the sliding speed, W = w/(E′R_x²). Returns (h_min, h_c), m."""
+    u = 0.5 * surface_speed
+    big_u = viscosity * u / (modulus * r_x)
+    big_w = load / (modulus * r_x**2)
+    return (2.80 * r_x * big_u**0.65 * big_w**-0.21, 3.34 * r_x * big_u**0.64 * big_w**-0.22)
+
+
+def _newtonian_solver(grid, model, viscosity, boundary_film, max_iterations=150, scheme=1):
+    from ..elasticity import deformation_operator
+    from ..lubrication.ehl import EHLSolver, SolverSettings
+
+    op = deformation_operator(model, grid)
+    return EHLSolver(grid, op, op.kernel, lambda r: np.full(np.shape(r), viscosity),
+                     lambda r: np.zeros(np.shape(r)),
+                     SolverSettings(boundary_film=boundary_film, max_iterations=max_iterations,
+                                    couette_scheme=scheme))
+
+
+def steady_hip(n: int, load: float, angular_speed: float, viscosity: float,
+               boundary_film: float = 1e-9, radius: float = 0.018, clearance: float = 25e-6,
+               inclination: float = np.radians(45.0)):
+    """Steady EHL of the paper's joint (half-space, Newtonian): load along the superior
+    direction, flexion about the medial–lateral axis. Returns (solution, E′, R_x)."""
+    from ..elasticity import HalfSpaceModel
+    from ..lubrication.ehl import StepInput
+
+    model = HalfSpaceModel.from_materials(*CoCrMo, *CoCrMo)
+    g = cup_grid(n, n, radius)
+    solver = _newtonian_solver(g, model, viscosity, boundary_film)
+    v = np.array([-np.sin(inclination), np.cos(inclination), 0.0])
+    m = np.array([np.cos(inclination), np.sin(inclination), 0.0])
+    inp = StepInput(load=load * v, omega=angular_speed * m, h_static=np.full(g.shape, clearance))
+    sol = solver.solve_cold(inp, model.composite_modulus, clearance)
+    r_x = radius * (radius + clearance) / clearance
+    return sol, model.composite_modulus, r_x
+
+
+def steady_ball_on_plane(n: int, load: float, surface_speed: float, viscosity: float,
+                         r_x: float, boundary_film: float = 1e-9, half_width: float = 3.0,
+                         big_radius: float = 1.0, scheme: int = 1):
+    """The same solver on a ball-on-plane contact of equivalent radius ``r_x``.
+
+    A patch of a sphere of radius 1 m around the load direction (so the contact, a ≈ 6 mm, is
+    flat to a/R ≈ 0.006) with the rigid gap s²/(2R_x) of a ball on a plane, the same
+    half-space and fluid, and the same sliding speed. ``half_width`` is in Hertz radii.
+    Returns (solution, grid, Hertz a)."""
+    from ..elasticity import HalfSpaceModel
+    from ..grid import patch_grid
+    from ..lubrication.ehl import StepInput
+
+    model = HalfSpaceModel.from_materials(*CoCrMo, *CoCrMo)
+    e_mod = model.composite_modulus
+    a = (3.0 * load * r_x / (2.0 * e_mod)) ** (1.0 / 3.0)
+    w = half_width * a / big_radius
+    g = patch_grid(n, n, big_radius, (np.pi / 2 - w, np.pi / 2 + w),
+                   (np.pi / 2 - w, np.pi / 2 + w))
+    solver = _newtonian_solver(g, model, viscosity, boundary_film, scheme=scheme)
+    th, ph = g.mesh()
+    s2 = big_radius**2 * ((th - np.pi / 2) ** 2 + (ph - np.pi / 2) ** 2)
+    # load along the patch centre normal (0, 1, 0); sliding along θ: ω about x
+    inp = StepInput(load=np.array([0.0, load, 0.0]),
+                    omega=np.array([surface_speed / big_radius, 0.0, 0.0]),
+                    h_static=1e-6 + s2 / (2.0 * r_x))
+    sol = solver.solve_cold(inp, e_mod, big_radius**2 / r_x)
+    return sol, g, a
+
+
+def hertz_contact(load: float, r_x: float, modulus: float) -> tuple[float, float]:
+    """Hertz point contact with equivalent radius R_x and E′ = 2E*: (a, p₀) (DESIGN §5.5)."""
+    a = (3.0 * load * r_x / (2.0 * modulus)) ** (1.0 / 3.0)
+    return a, 3.0 * load / (2.0 * np.pi * a * a)
+
+
+def _hip_step(n, load, angular_speed, viscosity, dry=False, boundary_film=1e-9):
+    from ..elasticity import HalfSpaceModel
+    from ..lubrication.ehl import StepInput
+
+    radius, clearance, beta = 0.018, 25e-6, np.radians(45.0)
+    model = HalfSpaceModel.from_materials(*CoCrMo, *CoCrMo)
+    g = cup_grid(n, n, radius)
+    solver = _newtonian_solver(g, model, viscosity, boundary_film)
+    v = np.array([-np.sin(beta), np.cos(beta), 0.0])
+    m = np.array([np.cos(beta), np.sin(beta), 0.0])
+    inp = StepInput(load=load * v, omega=angular_speed * m, h_static=np.full(g.shape, clearance))
+    sol = solver.solve_cold(inp, model.composite_modulus, clearance, dry=dry)
+    return g, solver, sol, model.composite_modulus, radius * (radius + clearance) / clearance
+
+
+@register("dry contact and its low-speed EHL limit")
+def case_dry_contact() -> list[Row]:
+    rows = []
+    n, w = 96, 3000.0
+    g, solver, dry, e_mod, r_x = _hip_step(n, w, 0.0, 1e-3, dry=True)
+    a_h, p0_h = hertz_contact(w, r_x, e_mod)
+    area = float(np.sum(solver.geom.area[dry.p > 0]))
+    # contact radius as the arc of the spherical cap of the same area
+    a_num = g.radius * np.arccos(1.0 - area / (2 * np.pi * g.radius**2))
+    # Hertz is only approximate at a/R ≈ 0.35 (conformal contact, DESIGN §5.5): the discrete
+    # solution sits 2 % (radius) and 9 % (peak) from it, unchanged from 96² to 128² (39.07 vs
+    # 39.09 MPa); the bounds leave room for that modelling difference, not for the numerics
+    rows.append(Row.compare("dry contact", "contact radius vs Hertz (m)", a_h, a_num, 0.05))
+    rows.append(Row.compare("dry contact", "peak pressure vs Hertz (Pa)", p0_h, dry.p_max, 0.12))
+    rows.append(Row.check("dry contact", "load residual", dry.load_residual, 1e-4))
+    # EHL at a very low speed: the film vanishes and the pressure tends to the dry one
+    _, _, slow, _, _ = _hip_step(n, w, 1e-3, 1e-3)
+    rows.append(Row.compare("dry contact", "EHL p_max at 1e-3 rad/s vs dry p_max (Pa)",
+                            dry.p_max, slow.p_max, 0.03))
+    loaded = float(np.sum(solver.geom.area[slow.p > 0.01 * slow.p_max]))
+    dry_loaded = float(np.sum(solver.geom.area[dry.p > 0.01 * dry.p_max]))
+    rows.append(Row.compare("dry contact", "EHL area with p > 1 % p_max at 1e-3 rad/s vs dry (m²)",
+                            dry_loaded, loaded, 0.05))
+    return rows
+
+
+#: (load N, angular speed rad/s, viscosity Pa s): spans 0.3–3 kN and 0.5–3 rad/s
+HD_CASES = ((3000.0, 1.5, 0.9e-3), (300.0, 3.0, 0.9e-3), (3000.0, 0.5, 2.5e-3),
+            (1000.0, 3.0, 10e-3))
+
+
+def hd_table(sizes=(64, 96, 128), cases=HD_CASES, bop_size: int = 128) -> list[dict]:
+    """Steady films of the hip and of a ball on a plane with the same R_x, against
+    Hamrock–Dowson, for several grids (the table of docs/verification.md)."""
+    out = []
+    for w, om, eta in cases:
+        r, c = 0.018, 25e-6
+        r_x = r * (r + c) / c
+        e_mod = 2.0 / (2 * (1 - CoCrMo[1] ** 2) / CoCrMo[0])
+        hm, hc = hamrock_dowson_films(w, om * r, eta, r_x, e_mod)
+        u = 0.5 * om * r
+        moes_m = (w / (e_mod * r_x**2)) * (2 * eta * u / (e_mod * r_x)) ** -0.75
+        row = dict(load=w, angular_speed=om, viscosity=eta, moes_m=moes_m, hd_h_min=hm,
+                   hd_h_c=hc, hip={})
+        for n in sizes:
+            sol, _, _ = steady_hip(n, w, om, eta)
+            row["hip"][n] = (sol.h_min, sol.h_central)
+        bop, _, _ = steady_ball_on_plane(bop_size, w, om * r, eta, r_x)
+        row["ball_on_plane"] = (bop.h_min, bop.h_central)
+        out.append(row)
+    return out
+
+
+@register("steady EHL vs Hamrock-Dowson")
+def case_hamrock_dowson() -> list[Row]:
+    rows = []
+    for k, (w, om, eta) in enumerate(HD_CASES):
+        r, c = 0.018, 25e-6
+        r_x = r * (r + c) / c
+        h96, _, _ = steady_hip(96, w, om, eta)
+        bop, _, _ = steady_ball_on_plane(96, w, om * r, eta, r_x)
+        tag = f"{w:.0f} N, {om:g} rad/s, {eta * 1e3:g} mPa s"
+        if k == 0:
+            # grid convergence of the central film of the paper's case (full table with more
+            # grids: docs/verification.md): 96² → 128² changes it by ≈ 0.4 %
+            h128, _, _ = steady_hip(128, w, om, eta)
+            rows.append(Row.compare("steady EHL", f"h_c 96² vs 128² ({tag})", h128.h_central,
+                                    h96.h_central, 0.03))
+        # the conformal joint against a ball on a plane of the same R_x: the geometry effect
+        rows.append(Row.compare("steady EHL", f"h_c hip vs ball-on-plane ({tag})",
+                                bop.h_central, h96.h_central, 0.15))
+    # the solver on the ball on a plane inside the range the formula was fitted on (M ≈ 1.5)
+    w, speed, eta = 300.0, 0.27, 10e-3
+    r_x = 0.018 * 0.018025 / 25e-6
+    e_mod = 2.0 / (2 * (1 - CoCrMo[1] ** 2) / CoCrMo[0])
+    bop, _, _ = steady_ball_on_plane(96, w, speed, eta, r_x)
+    hm, hc = hamrock_dowson_films(w, speed, eta, r_x, e_mod)
+    rows.append(Row.compare("steady EHL", "ball-on-plane h_c vs Hamrock-Dowson (M = 1.5)", hc,
+                            bop.h_central, 0.25))
+    return rows
+
+
+def prosim_cycle_invariants(n: int = 32, steps: int = 20):
+    """A periodic ProSim cycle of the paper's joint (layered cup, Cross fluid) on a coarse grid."""
+    from ..config import preset
+    from ..model import build_model, cycle_settings
+    from ..lubrication.cycle import run_periodic_cycle
+
+    sc = preset("quick")
+    sc = sc.model_copy(update={"numerics": sc.numerics.model_copy(
+        update={"n_theta": n, "n_phi": n, "steps_per_cycle": steps})})
+    model = build_model(sc)
+    s = model.samples
+    cyc = run_periodic_cycle(model.solver, s.load, s.omega, s.dt, model.h_static(), model.cold,
+                             settings=cycle_settings(sc))
+    return model, cyc
+
+
+@register("invariants of a ProSim cycle")
+def case_cycle_invariants() -> list[Row]:
+    model, cyc = prosim_cycle_invariants()
+    hb = model.scenario.wear.boundary_film
+    rows = [
+        Row.check("ProSim cycle", "max load residual |∫pn dA − W|/|W| over the steps",
+                  float(cyc.load_residual.max()), model.scenario.numerics.load_tolerance),
+        Row.check("ProSim cycle", "max(−p)/p_max over the steps (p ≥ 0)",
+                  float(max(0.0, -cyc.p.min()) / cyc.p_max.max()), 0.0),
+        # h ≥ h_b holds to the solver's tolerance: |Φ| ≤ tol·p_ref in the contact branch means
+        # h − h_b ≥ −tol·p_ref·K₀₀ (K₀₀ the self-influence coefficient)
+        Row.check("ProSim cycle", "max(h_b − h)/h_b over the steps (h ≥ h_b)",
+                  float(max(0.0, (hb - cyc.h.min()) / hb)),
+                  2.0 * model.scenario.numerics.pressure_tolerance * float(cyc.p_max.max())
+                  * model.solver.k_self / hb),
+        Row.check("ProSim cycle", "periodicity change of h_min (last cycle)",
+                  float(cyc.periodicity_change), model.scenario.numerics.periodicity_tolerance),
+        Row.check("ProSim cycle", "non-finite values in p and h", float(
+            np.count_nonzero(~np.isfinite(cyc.p)) + np.count_nonzero(~np.isfinite(cyc.h))), 0.0),
+    ]
+    return rows
