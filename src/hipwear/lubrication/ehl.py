@@ -169,6 +169,11 @@ class EHLSolver:
         self._precond: _Preconditioner | None = None
         self.factorizations = 0
 
+    def reset(self) -> None:
+        """Forget the stored preconditioner (the next solve factorises afresh): makes a cycle's
+        result independent of what was solved before it."""
+        self._precond = None
+
     # --- building blocks -------------------------------------------------------------------
     def _index_offsets(self):
         nt, nph = self.grid.shape

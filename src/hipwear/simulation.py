@@ -1,0 +1,348 @@
+"""The wear-evolution loop (DESIGN §1, §3.8), with atomic checkpoints and resume.
+
+For each update ``k`` (Eq. 10):
+
+1. the head's accumulated wear is seen by the cup mesh through ``Q(t_j)`` at every step ``j``,
+   giving the film's static part ``c + f_cup + w_cup + w_head(Q(t_j)ᵀ n)`` per step (Eq. 16);
+2. a periodic transient cycle is solved, warm-started from the previous update's cycle
+   (lubricated mode), or a dry elastic contact at every step (dry Archard mode);
+3. its wear (Eq. 6–9) on the cup and head meshes is multiplied by the cycles of the update and
+   added to both surfaces (Eq. 10); volumes come from the exact cell areas (Eq. 11–12).
+
+The loop is pure: it takes and returns :class:`SimulationState` objects and calls
+``on_update(state)`` after every update, which is where the caller checkpoints. Results depend
+on ``k_w × cycles`` only (for the lubricated law): the state records both.
+
+Determinism: each cycle starts from a fresh preconditioner, so a run resumed from a checkpoint
+repeats the uninterrupted run exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import wear as wear_mod
+from .lubrication.cycle import CycleResult, run_periodic_cycle
+from .lubrication.ehl import StepInput
+from .model import Model, cycle_settings
+from .results import ml_section
+
+__all__ = [
+    "SimulationState",
+    "Simulation",
+    "save_checkpoint",
+    "load_checkpoint",
+    "CheckpointError",
+]
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used (missing, corrupt, or of another scenario)."""
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationState:
+    """Where a wear simulation stands after ``updates_done`` updates."""
+
+    updates_done: int
+    cycles_done: int
+    w_cup: np.ndarray  # (nθ, nφ) m, accumulated linear wear of the cup (cup mesh)
+    w_head: np.ndarray  # (nθ_h, nφ_h) m, of the head (head mesh)
+    records: tuple = ()  # one dict of scalars per update
+    maps_cup: tuple = ()  # wear map of the cup after each stored update (float64)
+    maps_head: tuple = ()
+    map_updates: tuple = ()  # which updates the maps belong to
+    warm_p: np.ndarray | None = None  # last cycle's per-step pressure (warm start)
+    warm_e: np.ndarray | None = None
+    warm_h: np.ndarray | None = None
+    first_cycle: dict | None = None  # per-step wear and section means of the first cycle
+    last_cycle: dict | None = None
+    seconds: float = 0.0
+
+    @property
+    def finished(self) -> bool:
+        return bool(self.records) and self.records[-1].get("final", False)
+
+
+def _cycle_summary(model: Model, cyc: CycleResult | None, cw: wear_mod.CycleWear,
+                   p: np.ndarray, h: np.ndarray | None) -> dict:
+    grid = model.grid
+    out = {
+        "time": np.asarray(model.samples.time, float),
+        "cup_step_volume": np.asarray(cw.cup_step_volume, float),
+        "head_step_volume": np.asarray(cw.head_step_volume, float),
+        "ml_pressure_mean": ml_section(grid, p.mean(axis=0)),
+    }
+    if h is not None:
+        out["ml_film_mean"] = ml_section(grid, h.mean(axis=0))
+        out["h_min"] = np.asarray(h.reshape(len(h), -1).min(axis=1), float)
+    out["p_max"] = np.asarray(p.reshape(len(p), -1).max(axis=1), float)
+    return out
+
+
+class Simulation:
+    """The wear evolution of one scenario (``Simulation(model).run()``)."""
+
+    def __init__(self, model: Model, map_every: int = 1):
+        self.model = model
+        sc = model.scenario
+        self.map_every = max(1, int(map_every))
+        self.schedule = tuple(int(c) for c in sc.numerics.update_cycles)
+        w = sc.wear
+        if w.mode == "dry":
+            self.law = wear_mod.ArchardLaw(w.dry_wear_coefficient, w.dry_running_in_coefficient,
+                                           w.dry_running_in_cycles)
+        else:
+            self.law = wear_mod.WearLaw(w.wear_coefficient, w.exponent, w.roughness,
+                                        w.lambda_cutoff)
+        rot = np.asarray(model.samples.rotation)
+        self.head_sampler = wear_mod.HeadSampler.build(model.grid, model.head, rot)
+        self.cup_sampler = wear_mod.CupSampler.build(model.grid, model.head, rot)
+
+    # --- state -------------------------------------------------------------------------------
+    def initial_state(self) -> SimulationState:
+        return SimulationState(0, 0, np.zeros(self.model.grid.shape),
+                               np.zeros(self.model.head.shape))
+
+    @property
+    def n_updates(self) -> int:
+        return len(self.schedule)
+
+    def h_static(self, state: SimulationState) -> np.ndarray:
+        """The film's static part at every step, (n, nθ, nφ) (Eq. 16 without e and δ)."""
+        seen = self.cup_sampler.seen(state.w_head)
+        return self.model.h_static(state.w_cup)[None, :, :] + seen
+
+    # --- one update --------------------------------------------------------------------------
+    def _lubricated_cycle(self, state: SimulationState, h_static: np.ndarray):
+        m = self.model
+        s = m.samples
+        prev = None
+        if state.warm_p is not None:
+            prev = _WarmCycle(state.warm_p, state.warm_e, state.warm_h)
+        m.solver.reset()
+        cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold, prev,
+                                 cycle_settings(m.scenario))
+        return cyc, cyc.p, cyc.h
+
+    def _dry_cycle(self, state: SimulationState, h_static: np.ndarray):
+        m = self.model
+        s = m.samples
+        m.solver.reset()
+        sols = []
+        guess = None
+        for k in range(s.n_steps):
+            inp = StepInput(load=np.asarray(s.load[k], float), omega=np.zeros(3),
+                            h_static=h_static[k])
+            if guess is None:
+                sol = m.solver.solve_cold(inp, *m.cold, dry=True)
+            else:
+                sol = m.solver.solve(inp, guess.p, guess.e, dry=True)
+            sols.append(sol)
+            guess = sol
+        p = np.stack([x.p for x in sols])
+        e = np.stack([x.e for x in sols])
+        return _DryCycle(p, e, np.array([x.load_residual for x in sols])), p, None
+
+    def step(self, state: SimulationState) -> SimulationState:
+        """Run update ``state.updates_done`` and return the new state."""
+        t0 = time.perf_counter()
+        k = state.updates_done
+        if k >= self.n_updates:
+            raise ValueError(f"simulation: all {self.n_updates} updates are done")
+        m = self.model
+        n_cycles = self.schedule[k]
+        h_static = self.h_static(state)
+        dry = isinstance(self.law, wear_mod.ArchardLaw)
+        if dry:
+            cyc, p, h = self._dry_cycle(state, h_static)
+        else:
+            cyc, p, h = self._lubricated_cycle(state, h_static)
+        cw = wear_mod.cycle_wear(self.law, m.grid, self.head_sampler, p, h, m.samples.omega,
+                                 m.samples.dt, cycles_done=state.cycles_done)
+        if dry and self.law.running_in_cycles:
+            # the update may straddle the end of running-in: split its cycles by coefficient
+            factor = self.law.coefficient_cycles(state.cycles_done, n_cycles) / (
+                self.law.coefficient_at(state.cycles_done) * n_cycles)
+        else:
+            factor = 1.0
+        w_cup, w_head = wear_mod.apply_update(state.w_cup, state.w_head, cw, n_cycles * factor)
+        cup_v = wear_mod.volume(m.grid, w_cup)
+        head_v = wear_mod.volume(m.head, w_head)
+        rec = {
+            "update": k,
+            "cycles_start": state.cycles_done,
+            "cycles_end": state.cycles_done + n_cycles,
+            "update_cycles": n_cycles,
+            "cup_rate": cw.cup_volume * factor,  # m³ per cycle
+            "head_rate": cw.head_volume * factor,
+            "cup_volume": cup_v,
+            "head_volume": head_v,
+            "cup_max_depth": float(w_cup.max()),
+            "head_max_depth": float(w_head.max()),
+            "p_max": float(p.max()),
+            "seconds": 0.0,
+            "final": k + 1 == self.n_updates,
+        }
+        if h is not None:
+            loaded = p > 0
+            lam = h / self.law.roughness
+            area = m.grid.cell_areas()[None]
+            a_loaded = float(np.sum(np.broadcast_to(area, p.shape)[loaded]))
+            low = loaded & (lam < self.law.lambda_cutoff)
+            rec.update({
+                "h_min": float(h.min()),
+                "h_min_mean": float(h.reshape(len(h), -1).min(axis=1).mean()),
+                "low_lambda_fraction": float(np.sum(np.broadcast_to(area, p.shape)[low]))
+                / max(a_loaded, 1e-300),
+                "lambda_min": float(lam.min()),
+                "cycles_to_periodic": int(cyc.cycles),
+                "iterations": int(np.sum(cyc.iterations)),
+            })
+        summary = _cycle_summary(m, cyc, cw, p, h)
+        maps_cup, maps_head, map_updates = state.maps_cup, state.maps_head, state.map_updates
+        if (k + 1) % self.map_every == 0 or rec["final"]:
+            maps_cup += (w_cup.copy(),)
+            maps_head += (w_head.copy(),)
+            map_updates += (k + 1,)
+        warm = dict(warm_p=cyc.p, warm_e=cyc.e, warm_h=getattr(cyc, "h", None))
+        seconds = time.perf_counter() - t0
+        rec["seconds"] = seconds
+        return replace(
+            state, updates_done=k + 1, cycles_done=state.cycles_done + n_cycles,
+            w_cup=w_cup, w_head=w_head, records=state.records + (rec,),
+            maps_cup=maps_cup, maps_head=maps_head, map_updates=map_updates,
+            first_cycle=state.first_cycle if state.first_cycle is not None else summary,
+            last_cycle=summary, seconds=state.seconds + seconds, **warm,
+        )
+
+    def run(self, state: SimulationState | None = None,
+            on_update: Callable[[SimulationState], None] | None = None) -> SimulationState:
+        """Run (or continue) to the total cycles."""
+        state = state or self.initial_state()
+        while state.updates_done < self.n_updates:
+            state = self.step(state)
+            if on_update is not None:
+                on_update(state)
+        return state
+
+
+@dataclass(frozen=True, eq=False)
+class _WarmCycle:
+    """The per-step (p, e, h) of a previous cycle, for warm starts."""
+
+    p: np.ndarray
+    e: np.ndarray
+    h: np.ndarray
+    h_min: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "h_min", self.h.reshape(len(self.h), -1).min(axis=1))
+
+
+@dataclass(frozen=True, eq=False)
+class _DryCycle:
+    p: np.ndarray
+    e: np.ndarray
+    load_residual: np.ndarray
+    cycles: int = 1
+    h: None = None
+
+
+# --- checkpoints ---------------------------------------------------------------------------------
+_ARRAYS = ("w_cup", "w_head", "warm_p", "warm_e", "warm_h")
+
+
+def save_checkpoint(state: SimulationState, path: str | Path, scenario_hash: str) -> Path:
+    """Write the state atomically (temporary file + ``os.replace``): a crash mid-write leaves
+    the previous checkpoint intact."""
+    path = Path(path)
+    arrays: dict[str, np.ndarray] = {}
+    for name in _ARRAYS:
+        v = getattr(state, name)
+        if v is not None:
+            arrays[name] = np.asarray(v)
+    for i, (mc, mh) in enumerate(zip(state.maps_cup, state.maps_head)):
+        arrays[f"map_cup_{i}"] = mc
+        arrays[f"map_head_{i}"] = mh
+    for tag in ("first_cycle", "last_cycle"):
+        d = getattr(state, tag)
+        if d is not None:
+            for key, val in d.items():
+                arrays[f"{tag}.{key}"] = np.asarray(val)
+    meta = {
+        "format": 1,
+        "scenario_hash": scenario_hash,
+        "updates_done": state.updates_done,
+        "cycles_done": state.cycles_done,
+        "records": list(state.records),
+        "map_updates": list(state.map_updates),
+        "seconds": state.seconds,
+    }
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    fd, tmp = tempfile.mkstemp(prefix=".checkpoint.", suffix=".npz", dir=path.parent)
+    os.close(fd)
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | Path, scenario_hash: str | None = None) -> SimulationState:
+    """Read a checkpoint written by :func:`save_checkpoint`."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint '{path}': no such file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+        meta = json.loads(bytes(data.pop("meta")).decode())
+    except Exception as exc:  # corrupt or truncated file
+        raise CheckpointError(f"checkpoint '{path}' cannot be read: {exc}") from exc
+    if scenario_hash is not None and meta.get("scenario_hash") != scenario_hash:
+        raise CheckpointError(
+            f"checkpoint '{path}' belongs to another scenario (hash {meta.get('scenario_hash')!r},"
+            f" expected {scenario_hash!r})")
+    n_maps = len(meta["map_updates"])
+    cycles = {}
+    for tag in ("first_cycle", "last_cycle"):
+        d = {k.split(".", 1)[1]: v for k, v in data.items() if k.startswith(tag + ".")}
+        cycles[tag] = d or None
+    return SimulationState(
+        updates_done=int(meta["updates_done"]), cycles_done=int(meta["cycles_done"]),
+        w_cup=data["w_cup"], w_head=data["w_head"], records=tuple(meta["records"]),
+        maps_cup=tuple(data[f"map_cup_{i}"] for i in range(n_maps)),
+        maps_head=tuple(data[f"map_head_{i}"] for i in range(n_maps)),
+        map_updates=tuple(meta["map_updates"]),
+        warm_p=data.get("warm_p"), warm_e=data.get("warm_e"), warm_h=data.get("warm_h"),
+        first_cycle=cycles["first_cycle"], last_cycle=cycles["last_cycle"],
+        seconds=float(meta.get("seconds", 0.0)),
+    )
+
+
+def rates_from_records(records) -> tuple[np.ndarray, np.ndarray]:
+    """(cycles at mid-update, total wear rate m³/cycle) of each update."""
+    mid = np.array([0.5 * (r["cycles_start"] + r["cycles_end"]) for r in records], float)
+    rate = np.array([r["cup_rate"] + r["head_rate"] for r in records], float)
+    return mid, rate
+
+
+def _isfinite_state(state: SimulationState) -> bool:
+    return bool(np.all(np.isfinite(state.w_cup)) and np.all(np.isfinite(state.w_head))
+                and all(math.isfinite(r["cup_rate"]) for r in state.records))
