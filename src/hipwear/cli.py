@@ -140,6 +140,129 @@ def cycle(
     )
 
 
+RUN_FILES = ("scenario.toml", "checkpoint.npz", "result.nc", "history.csv")
+
+
+def _finish_run(model, sim, state, out: Path) -> Path:
+    """Write the result file, the scalar history and the figures of a finished run."""
+    from .plots import plot_step_wear, plot_volumes, plot_wear_maps, plot_wear_rate
+    from .results import history_csv, simulation_dataset, write_dataset
+
+    ds = simulation_dataset(model, state, sim.cup_sampler)
+    path = write_dataset(ds, out / "result.nc")
+    (out / "history.csv").write_text(history_csv(ds))
+    label = model.scenario.name or "run"
+    plot_volumes([ds], [label], out / "fig3_volumes.png")
+    plot_wear_rate([ds], [label], out / "fig4_wear_rate.png")
+    plot_wear_maps(ds, out / "fig5_wear_maps.png",
+                   section_phi_deg=90.0 + model.scenario.bearing.inclination_deg)
+    plot_step_wear(ds, out / "fig7_step_wear.png")
+    return path
+
+
+def _run_loop(model, sim, state, out: Path, scenario_hash: str):
+    from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
+                               TimeRemainingColumn)
+
+    from .simulation import save_checkpoint
+    from .wear import to_mm3_per_mc
+
+    prog = Progress(TextColumn("[bold]update {task.completed}/{task.total}"), BarColumn(),
+                    TextColumn("{task.fields[cycles]}"), TextColumn("{task.fields[rate]}"),
+                    TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
+
+    def fields(st):
+        if not st.records:
+            return dict(cycles="0 cycles", rate="")
+        r = st.records[-1]
+        return dict(cycles=f"{st.cycles_done / 1e6:.3f} Mc",
+                    rate=f"{to_mm3_per_mc(r['cup_rate'] + r['head_rate']):.4f} mm³/Mc")
+
+    with prog:
+        task = prog.add_task("run", total=sim.n_updates, completed=state.updates_done,
+                             **fields(state))
+
+        def on_update(st):
+            save_checkpoint(st, out / "checkpoint.npz", scenario_hash)
+            prog.update(task, completed=st.updates_done, **fields(st))
+
+        return sim.run(state, on_update)
+
+
+def _execute(scenario, out: Path, state=None, map_every: int = 1) -> None:
+    from .config import scenario_hash
+    from .lubrication.ehl import ConvergenceError
+    from .model import build_model
+    from .simulation import Simulation
+
+    model = build_model(scenario)
+    sim = Simulation(model, map_every=map_every)
+    state = state or sim.initial_state()
+    try:
+        state = _run_loop(model, sim, state, out, scenario_hash(scenario))
+    except ConvergenceError as exc:
+        _fail(f"{exc}\nThe finished updates are kept in {out / 'checkpoint.npz'}.", 3)
+    path = _finish_run(model, sim, state, out)
+    r = state.records[-1]
+    typer.echo(f"done: {state.cycles_done} cycles in {state.seconds:.1f} s; total wear "
+               f"{(r['cup_volume'] + r['head_volume']) * 1e9:.4f} mm³ (cup "
+               f"{r['cup_volume'] * 1e9:.4f}, head {r['head_volume'] * 1e9:.4f}); wrote {path}")
+
+
+@app.command()
+def run(
+    config: Optional[Path] = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
+    out: Path = typer.Option(Path("run"), "-o", "--out", help="Run directory."),
+    preset: Optional[str] = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a run already in the directory."),
+    map_every: int = typer.Option(1, "--map-every", min=1, help="Store wear maps every N updates."),
+) -> None:
+    """A wear simulation to the total cycles (Eq. 4–12): checkpoints after every update, then
+    the result file (NetCDF), the scalar history (CSV) and Figs. 3, 4, 5–6 and 7."""
+    from .config import save_scenario
+
+    scenario = _load(config, preset)
+    if (out / "checkpoint.npz").exists() and not overwrite:
+        finished = (out / "result.nc").exists()
+        _fail(f"{out} already holds a {'finished' if finished else 'unfinished'} run; "
+              + ("" if finished else f"continue it with `hipwear resume {out}`, or ")
+              + "pass --overwrite to start again, or choose another -o directory")
+    out.mkdir(parents=True, exist_ok=True)
+    for name in RUN_FILES:
+        if (out / name).exists():
+            (out / name).unlink()
+    save_scenario(scenario, out / "scenario.toml")
+    _execute(scenario, out, map_every=map_every)
+
+
+@app.command()
+def resume(
+    run_dir: Path = typer.Argument(..., help="A run directory written by `hipwear run`."),
+    map_every: int = typer.Option(1, "--map-every", min=1),
+) -> None:
+    """Continue a run that was stopped or killed, from its last checkpoint."""
+    from .config import load_scenario, scenario_hash
+    from .simulation import CheckpointError, load_checkpoint
+
+    cfg = run_dir / "scenario.toml"
+    if not cfg.exists():
+        _fail(f"{run_dir} is not a run directory (no scenario.toml)")
+    scenario = _load(cfg, None)
+    ck = run_dir / "checkpoint.npz"
+    if not ck.exists():
+        typer.echo(f"{run_dir}: no checkpoint yet; starting from the beginning", err=True)
+        state = None
+    else:
+        try:
+            state = load_checkpoint(ck, scenario_hash(scenario))
+        except CheckpointError as exc:
+            _fail(str(exc))
+        if state.finished and (run_dir / "result.nc").exists():
+            typer.echo(f"{run_dir}: the run is already finished ({state.cycles_done} cycles)")
+            return
+    _execute(scenario, run_dir, state, map_every=map_every)
+
+
 @app.command()
 def study(
     preset: Optional[str] = typer.Option(None, "--preset"),

@@ -463,9 +463,11 @@ def _frf_interpolant(layers: tuple[ElasticLayer, ...], k_lo: float, k_hi: float,
     return q
 
 
-#: a-posteriori check of the extended domain: the cup kernel at half the far-field margin must
-#: be below this fraction of its central value (else the margin is doubled).
+#: a-posteriori check of the extended domain: the cup kernel at 3/4 of the far-field margin
+#: must be below this fraction of its central value (else the margin is doubled).
 _TAIL_TOL = 1e-5
+#: largest number of wavenumbers of the correction's Fourier sum (memory guard).
+_MAX_MODES = 40_000_000
 
 
 def _layered_cup_correction(model: LayeredModel, n_theta: int, n_phi: int, ds_t: float,
@@ -475,24 +477,26 @@ def _layered_cup_correction(model: LayeredModel, n_theta: int, n_phi: int, ds_t:
     """K_cup − K_halfspace(top layer) at every cell offset, shape (2n_θ − 1, 2n_φ − 1).
 
     Split FRF_cup − c/k = [FRF_cup − c(1 − g)/k] − c g/k with c = 2(1 − ν₁²)/E₁ and
-    g(k) = (4/3)e^{−kh} − (1/3)e^{−2kh}:
+    g(k) = (4/3)e^{−kh} − (1/3)e^{−2kh} (h = total thickness by default):
 
     * c g/k is the Fourier transform of (1 − ν₁²)/(πE₁) [(4/3)/√(r² + h²) − (1/3)/√(r² + 4h²)],
       whose cell integrals are closed-form (:func:`rectangle_potential` at depths h, 2h);
     * the remainder R(k) = FRF_cup − c(1 − g)/k is finite at k = 0 (the column compliance
-      minus 2ch/3), even in k up to a k³ cusp (so its real-space tail from the regulariser
-      is r⁻⁵), and decays at large k like e^{−min(kh, 2kt₁)}. Times the cell's pressure
-      spectrum (2a sinc ka)(2b sinc kb), summed over the spectral aliases that are not
-      negligible, and inverse-FFT'd on a periodic domain (2n − 1) cells + ``far_field`` wide, it
-      gives the remainder's coefficients at the cell centres.
+      minus 2ch/3), even in k up to a k³ cusp (so the regulariser leaves only an r⁻⁵ tail in
+      real space), and decays like e^{−min(kh, 2kt₁)}: times the cell's pressure spectrum
+      P̂ = (2a sinc ka)(2b sinc kb) it is negligible (< e^{−37}) beyond k_c = 37/min(h, 2t₁).
+
+    The remainder's coefficients are the Fourier series of R·P̂ on a periodic domain of
+    (2n − 1) cells + ``far_field`` in each direction, summed over all wavenumbers below k_c and
+    evaluated exactly at the cell offsets as a separable cosine sum (R·P̂ is even in k_x and
+    k_y): C_θ (R·P̂) C_φᵀ. No FFT grid, no aliasing: the spacing of the cells does not limit the
+    accuracy, and the cost scales with (k_c L)², not with the number of cells in the domain.
 
     The periodic images are what ``far_field`` (default :meth:`LayeredModel.default_far_field`)
-    controls. With ``check_tail`` the cup kernel is measured on the computed domain at distances
-    ≥ 3/4 far_field; if it exceeds 1e-5 of the central coefficient there, the margin is doubled
-    and the computation repeated (at most three times).
+    controls. With ``check_tail`` the cup kernel is measured at distances ≥ 3/4 far_field along
+    both axes; above 1e-5 of the central coefficient the margin is doubled and the sum redone
+    (at most three times).
     """
-    from scipy.fft import irfft2, next_fast_len
-
     top = model.layers[0]
     c = top.halfspace_compliance
     c_love = (1 - top.poisson_ratio**2) / (np.pi * top.youngs_modulus)
@@ -500,11 +504,8 @@ def _layered_cup_correction(model: LayeredModel, n_theta: int, n_phi: int, ds_t:
     margin = model.far_field if far_field is None else float(far_field)
     if margin is None:
         margin = model.default_far_field()
-    h = max(model.total_thickness, 16.0 * max(ds_t, ds_p)) if depth is None else float(depth)
-    # wavenumber beyond which R(k)·P̂ < 1e-16 of its k = 0 scale; alias shells needed for it
+    h = model.total_thickness if depth is None else float(depth)
     k_cut = 37.0 / min(h, 2.0 * top.thickness)
-    n_al_t = max(0, int(math.ceil((k_cut * ds_t / np.pi - 1) / 2)))
-    n_al_p = max(0, int(math.ceil((k_cut * ds_p / np.pi - 1) / 2)))
     r0 = sum(x.column_compliance for x in model.layers) - c * 2.0 * h / 3.0
 
     def remainder(kk: np.ndarray, q) -> np.ndarray:
@@ -513,53 +514,54 @@ def _layered_cup_correction(model: LayeredModel, n_theta: int, n_phi: int, ds_t:
             out = c * (q(kk) / kk + g_over_k)  # FRF_cup − c(1−g)/k = c q/k + c g/k
         return np.where(kk > 0, out, r0)
 
-    def cup_far(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def cup_far(x, y) -> np.ndarray:  # K_hs(top) − K_reg: the closed-form part of K_cup
         return c_love * (rectangle_potential(x, y, a, b)
                          - 4.0 / 3.0 * rectangle_potential(x, y, a, b, h)
                          + 1.0 / 3.0 * rectangle_potential(x, y, a, b, 2 * h))
 
+    xt = ds_t * np.arange(n_theta)
+    xp = ds_p * np.arange(n_phi)
     for _attempt in range(4):
-        m_t = next_fast_len(2 * n_theta - 1 + int(math.ceil(margin / ds_t)), real=True)
-        m_p = next_fast_len(2 * n_phi - 1 + int(math.ceil(margin / ds_p)), real=True)
-        kt = 2 * np.pi * np.fft.fftfreq(m_t, ds_t)
-        kp = 2 * np.pi * np.fft.rfftfreq(m_p, ds_p)
-        k_lo = min(2 * np.pi / (m_t * ds_t), 2 * np.pi / (m_p * ds_p))
-        k_hi = math.hypot(np.pi / ds_t * (2 * n_al_t + 1), np.pi / ds_p * (2 * n_al_p + 1))
-        q = _frf_interpolant(model.layers, k_lo, k_hi, points_per_decade)
-        spec = np.zeros((m_t, kp.size))
-        chunk = max(1, (1 << 20) // kp.size)  # rows per block: bounded temporaries
-        for ip in range(-n_al_p, n_al_p + 1):
-            ky = (kp + 2 * np.pi * ip / ds_p)[None, :]
-            sy = 2 * b * np.sinc(ky * b / np.pi)
-            for it in range(-n_al_t, n_al_t + 1):
-                for r_lo in range(0, m_t, chunk):
-                    kx = (kt[r_lo:r_lo + chunk] + 2 * np.pi * it / ds_t)[:, None]
-                    sx = 2 * a * np.sinc(kx * a / np.pi)
-                    spec[r_lo:r_lo + chunk] += remainder(np.sqrt(kx * kx + ky * ky), q) * sx * sy
-        real = irfft2(spec, s=(m_t, m_p)) / (ds_t * ds_p)
-        del spec
+        len_t = (2 * n_theta - 1) * ds_t + margin
+        len_p = (2 * n_phi - 1) * ds_p + margin
+        kt = 2 * np.pi / len_t * np.arange(int(k_cut * len_t / (2 * np.pi)) + 2)
+        kp = 2 * np.pi / len_p * np.arange(int(k_cut * len_p / (2 * np.pi)) + 2)
+        if kt.size * kp.size > _MAX_MODES:
+            raise ValueError(
+                f"LayeredModel: top layer thickness {top.thickness!r} m with far_field "
+                f"{margin!r} m needs {kt.size * kp.size} Fourier modes (limit {_MAX_MODES}); "
+                "use a thicker top layer or a smaller far_field")
+        q = _frf_interpolant(model.layers, min(kt[1], kp[1]), math.hypot(kt[-1], kp[-1]),
+                             points_per_decade)
+        wt = np.where(np.arange(kt.size) == 0, 1.0, 2.0)  # cosine series: ±k pairs
+        wp = np.where(np.arange(kp.size) == 0, 1.0, 2.0)
+        sx = wt * 2 * a * np.sinc(kt * a / np.pi)
+        sy = wp * 2 * b * np.sinc(kp * b / np.pi)
+        spec = remainder(np.hypot(kt[:, None], kp[None, :]), q) * sx[:, None] * sy[None, :]
+        spec /= len_t * len_p
+        cos_t = np.cos(np.outer(xt, kt))
+        cos_p = np.cos(np.outer(xp, kp))
+        quarter = cos_t @ (spec @ cos_p.T)  # offsets (i, j) >= 0
         if not check_tail:
             break
-        # a-posteriori tail check along both axes, at distances >= 3/4 of the margin (the
-        # images reach the kernel's span from distances >= margin)
-        it0 = int(math.ceil(0.75 * margin / ds_t))
-        ip0 = int(math.ceil(0.75 * margin / ds_p))
-        ii = np.arange(min(it0, m_t // 2), m_t // 2 + 1)
-        jj = np.arange(min(ip0, m_p // 2), m_p // 2 + 1)
-        tail = max(np.max(np.abs(real[ii, 0] + cup_far(ii * ds_t, 0.0))),
-                   np.max(np.abs(real[0, jj] + cup_far(0.0, jj * ds_p))))
-        centre = abs(real[0, 0] + cup_far(np.array(0.0), np.array(0.0)))
+        far_t = np.arange(0.75 * margin, 0.5 * len_t + ds_t, ds_t)
+        far_p = np.arange(0.75 * margin, 0.5 * len_p + ds_p, ds_p)
+        tail_t = np.cos(np.outer(far_t, kt)) @ spec.sum(axis=1) + cup_far(far_t, 0.0)
+        tail_p = np.cos(np.outer(far_p, kp)) @ spec.sum(axis=0) + cup_far(0.0, far_p)
+        tail = max(np.max(np.abs(tail_t), initial=0.0), np.max(np.abs(tail_p), initial=0.0))
+        centre = abs(quarter[0, 0] + float(cup_far(0.0, 0.0)))
         if tail <= _TAIL_TOL * centre:
             break
         margin *= 2.0
-    it_idx = np.arange(-(n_theta - 1), n_theta) % m_t
-    ip_idx = np.arange(-(n_phi - 1), n_phi) % m_p
-    k_rem = real[np.ix_(it_idx, ip_idx)]
-    xt = _offsets(n_theta, ds_t)[:, None]
-    xp = _offsets(n_phi, ds_p)[None, :]
-    k_reg = c_love * (4.0 / 3.0 * rectangle_potential(xt, xp, a, b, h)
-                      - 1.0 / 3.0 * rectangle_potential(xt, xp, a, b, 2 * h))
-    return k_rem - k_reg
+    full = np.empty((2 * n_theta - 1, 2 * n_phi - 1))
+    it = np.abs(np.arange(-(n_theta - 1), n_theta))
+    ip = np.abs(np.arange(-(n_phi - 1), n_phi))
+    full[:] = quarter[np.ix_(it, ip)]
+    x_off = _offsets(n_theta, ds_t)[:, None]
+    y_off = _offsets(n_phi, ds_p)[None, :]
+    k_reg = c_love * (4.0 / 3.0 * rectangle_potential(x_off, y_off, a, b, h)
+                      - 1.0 / 3.0 * rectangle_potential(x_off, y_off, a, b, 2 * h))
+    return full - k_reg
 
 
 def influence_coefficients(model: HalfSpaceModel | LayeredModel, n_theta: int, n_phi: int,

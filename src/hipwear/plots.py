@@ -14,7 +14,8 @@ import numpy as np  # noqa: E402
 if TYPE_CHECKING:  # pragma: no cover
     from hipwear.gait import GaitSamples
 
-__all__ = ["plot_gait", "plot_cycle", "plot_film_contours", "plot_ml_section"]
+__all__ = ["plot_gait", "plot_cycle", "plot_film_contours", "plot_ml_section", "plot_volumes",
+           "plot_wear_rate", "plot_wear_maps", "plot_step_wear"]
 
 
 def plot_gait(samples: GaitSamples, path: str | Path, title: str | None = None) -> Path:
@@ -142,6 +143,117 @@ def plot_ml_section(ds_list, labels, path: str | Path, title: str | None = None)
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+MC = 1e6  # cycles per million cycles
+MM3 = 1e9  # mm³ per m³
+
+
+def plot_volumes(datasets, labels, path: str | Path, title: str | None = None) -> Path:
+    """Accumulated wear volume of cup and head against cycles (the paper's Fig. 3)."""
+    fig, axes = plt.subplots(1, len(datasets), figsize=(5.5 * len(datasets), 4.2),
+                             constrained_layout=True, squeeze=False, sharey=True)
+    for ax, ds, lab in zip(axes[0], datasets, labels):
+        c = np.concatenate([[0.0], ds["cycles"].values]) / MC
+        for key, name in (("cup_volume", "cup"), ("head_volume", "head"),
+                          ("total_volume", "total")):
+            v = np.concatenate([[0.0], ds[key].values]) * MM3
+            ax.plot(c, v, "-o" if key != "total_volume" else "k-", ms=3, label=name)
+        ax.set_xlabel("cycles (million)")
+        ax.set_title(lab)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0][0].set_ylabel("accumulated wear volume (mm³)")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_wear_rate(datasets, labels, path: str | Path, title: str | None = None) -> Path:
+    """Total (cup + head) wear rate per update against cycles (the paper's Fig. 4)."""
+    fig, ax = plt.subplots(figsize=(6.5, 4.2), constrained_layout=True)
+    for ds, lab in zip(datasets, labels):
+        c_end = ds["cycles"].values
+        c_start = c_end - ds["update_cycles"].values
+        mid = 0.5 * (c_start + c_end) / MC
+        ax.plot(mid, ds["total_rate"].values * MM3 * MC, "-o", ms=3, label=lab)
+    ax.set_xlabel("cycles (million)")
+    ax.set_ylabel("wear rate, cup + head (mm³/Mc)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    return _save(fig, path)
+
+
+def _section_index(values_deg: np.ndarray, target: float) -> int:
+    return int(np.argmin(np.abs(values_deg - target)))
+
+
+def plot_wear_maps(ds, path: str | Path, section_phi_deg: float = 135.0,
+                   title: str | None = None) -> Path:
+    """Wear contours of cup and head after the run and the depth development on the section
+    φ = 135° (the paper's Figs. 5–6). The head map is on the head mesh (head frame, which
+    coincides with the cup frame at t = 0)."""
+    fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.5), constrained_layout=True)
+    th = ds["theta_deg"].values
+    ph = ds["phi_deg"].values
+    thh = ds["theta_head_deg"].values
+    phh = ds["phi_head_deg"].values
+    cup = ds["cup_depth"].values * 1e6
+    head = ds["head_depth"].values * 1e6
+    cycles = ds["map_cycles"].values / MC
+    for ax, field, t, p, name in ((axes[0][0], cup[-1], th, ph, "cup"),
+                                  (axes[0][1], head[-1], thh, phh, "head")):
+        top = max(float(field.max()), 1e-12)
+        cs = ax.contourf(p, t, field, levels=np.linspace(0, top, 21), cmap="magma_r")
+        fig.colorbar(cs, ax=ax, label="linear wear (µm)")
+        ax.axvline(section_phi_deg, color="k", ls="--", lw=0.8)
+        ax.set_title(f"{name} after {cycles[-1]:.2f} Mc (max {top:.3f} µm)")
+        ax.set_xlabel("φ (degree)")
+        ax.set_ylabel("θ (degree)")
+        if name == "head":
+            ax.set_xlim(max(0, ph.min()), min(360, phh.max()))
+    pick = np.unique(np.linspace(0, len(cycles) - 1, min(6, len(cycles))).round().astype(int))
+    jc = _section_index(ph, section_phi_deg)
+    jh = _section_index(phh, section_phi_deg)
+    for ax, field, t, j, name in ((axes[1][0], cup, th, jc, "cup"),
+                                  (axes[1][1], head, thh, jh, "head")):
+        for i in pick:
+            ax.plot(t, field[i][:, j], label=f"{cycles[i]:.2f} Mc")
+        ax.set_xlabel("θ (degree) on φ = %.0f°" % section_phi_deg)
+        ax.set_ylabel(f"{name} linear wear (µm)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_step_wear(ds, path: str | Path, title: str | None = None) -> Path:
+    """Share of the cycle's wear produced at each time step, head stacked on cup, for the first
+    and the last cycle (the paper's Fig. 7)."""
+    fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.0), constrained_layout=True, sharey=True)
+    t = ds["step_time"].values
+    period = t[1] * len(t)
+    for ax, tag in zip(axes, ("first", "last")):
+        cup = ds[f"{tag}_cycle_cup_step_volume"].values
+        head = ds[f"{tag}_cycle_head_step_volume"].values
+        total = max(float(cup.sum() + head.sum()), 1e-300)
+        x = 100 * t / period
+        width = 100.0 / len(t)
+        ax.bar(x, 100 * cup / total, width=width, label="cup", color="C0")
+        ax.bar(x, 100 * head / total, width=width, bottom=100 * cup / total, label="head",
+               color="C1")
+        ax.set_xlabel("gait cycle (%)")
+        ax.set_title(f"{tag} cycle")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("share of the cycle's wear (%)")
+    axes[0].legend(fontsize=8)
     if title:
         fig.suptitle(title)
     return _save(fig, path)

@@ -263,30 +263,26 @@ def axisymmetric_deflection_hankel(
     load_spectrum: Callable[[np.ndarray], np.ndarray],
     r: float,
     k_max: float,
-    k_breaks: Sequence[float] = (),
+    length: float,
+    nodes_per_panel: int = 16,
 ) -> float:
     """Deflection u(r) = (1/2π) ∫₀^k_max F(k) P̂(k) J₀(kr) k dk of an axisymmetric load (m).
 
-    ``frf`` is ũ/p̃(k) (m/Pa·m), ``load_spectrum`` the 2-D Fourier transform P̂(k) of the
-    pressure (e.g. :func:`hertz_radial_spectrum`). The integral is done by
-    ``scipy.integrate.quad`` on sub-intervals split at ``k_breaks`` and at the zeros of the
-    oscillation scale 2π/max(r, ·); the caller picks ``k_max`` beyond which F·P̂ is negligible
-    (for the difference of two FRFs that decays exponentially this is exact to round-off).
+    ``frf`` is ũ/p̃(k) (m/Pa·m, vectorised), ``load_spectrum`` the 2-D Fourier transform P̂(k)
+    of the pressure (e.g. :func:`hertz_radial_spectrum`), ``length`` the load's radius. The
+    integrand must be smooth on [0, k_max] (true for F·k of a layered solid, or for the
+    difference of two FRFs) and negligible beyond ``k_max``. Gauss–Legendre panels of width
+    π/(4 max(length, r)) resolve the oscillations of P̂ and J₀ (spectral accuracy, ~1e-13).
     """
-    from scipy.integrate import quad
     from scipy.special import j0
 
-    def f(k: float) -> float:
-        kk = np.array([k])
-        return float(frf(kk)[0] * load_spectrum(kk)[0] * j0(k * r) * k) / (2 * np.pi)
-
-    pts = sorted({0.0, float(k_max), *[float(b) for b in k_breaks if 0 < b < k_max]})
-    n_sub = 64
-    edges = [pts[0]]
-    for lo, hi in zip(pts[:-1], pts[1:], strict=True):
-        edges.extend(np.linspace(lo, hi, n_sub + 1)[1:].tolist())
-    total = 0.0
-    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-        v, _ = quad(f, lo, hi, epsabs=0.0, epsrel=1e-11, limit=200)
-        total += v
-    return total
+    width = np.pi / (4.0 * max(float(length), abs(float(r))))
+    n_pan = max(1, int(np.ceil(k_max / width)))
+    x, w = np.polynomial.legendre.leggauss(int(nodes_per_panel))
+    edges = np.linspace(0.0, float(k_max), n_pan + 1)
+    half = 0.5 * (edges[1:] - edges[:-1])[:, None]
+    mid = 0.5 * (edges[1:] + edges[:-1])[:, None]
+    k = (mid + half * x[None, :]).ravel()
+    wk = (half * w[None, :]).ravel()
+    f = np.asarray(frf(k)) * np.asarray(load_spectrum(k)) * j0(k * r) * k
+    return float(np.sum(wk * f) / (2 * np.pi))

@@ -126,3 +126,93 @@ def read_dataset(path: str | Path) -> xr.Dataset:
     """Open a result file fully into memory (the file is closed on return)."""
     with xr.open_dataset(path, engine="h5netcdf") as ds:
         return ds.load()
+
+
+def simulation_dataset(model, state, cup_sampler=None) -> xr.Dataset:
+    """The dataset of a wear run (DESIGN §3.8, issue 'results'): cumulative volumes, rates,
+    depth maps of cup and head, per-update film statistics, the first and last cycle's per-step
+    wear (Fig. 7) and medial–lateral section means (Fig. 9)."""
+    from .config import dump_scenario
+
+    recs = state.records
+    grid, head = model.grid, model.head
+    upd = np.arange(1, len(recs) + 1)
+
+    def col(key, default=np.nan):
+        return np.array([r.get(key, default) for r in recs], dtype=float)
+
+    cyc_end = col("cycles_end")
+    n_cyc = col("update_cycles")
+    data = {
+        "cycles": ("update", cyc_end, {"units": "1", "long_name": "cycles done after the update"}),
+        "update_cycles": ("update", n_cyc, {"units": "1"}),
+        "cup_volume": ("update", col("cup_volume"), {"units": "m3"}),
+        "head_volume": ("update", col("head_volume"), {"units": "m3"}),
+        "total_volume": ("update", col("cup_volume") + col("head_volume"), {"units": "m3"}),
+        "cup_rate": ("update", col("cup_rate"), {"units": "m3", "long_name":
+                                                 "cup wear per cycle during the update"}),
+        "head_rate": ("update", col("head_rate"), {"units": "m3"}),
+        "total_rate": ("update", col("cup_rate") + col("head_rate"), {"units": "m3"}),
+        "cup_max_depth": ("update", col("cup_max_depth"), {"units": "m"}),
+        "head_max_depth": ("update", col("head_max_depth"), {"units": "m"}),
+        "p_max": ("update", col("p_max"), {"units": "Pa"}),
+        "h_min": ("update", col("h_min"), {"units": "m"}),
+        "h_min_mean": ("update", col("h_min_mean"), {"units": "m",
+                                                     "long_name": "cycle mean of the step minimum film"}),
+        "low_lambda_fraction": ("update", col("low_lambda_fraction"), {"units": "1",
+                                "long_name": "cycle mean loaded area fraction with λ < cutoff"}),
+        "cycles_to_periodic": ("update", col("cycles_to_periodic")),
+        "update_seconds": ("update", col("seconds"), {"units": "s"}),
+    }
+    coords = {"update": ("update", upd), **_grid_coords(grid),
+              "theta_head": ("theta_head", head.theta, {"units": "rad"}),
+              "phi_head": ("phi_head", head.phi, {"units": "rad"}),
+              "theta_head_deg": ("theta_head", np.degrees(head.theta), {"units": "degree"}),
+              "phi_head_deg": ("phi_head", np.degrees(head.phi), {"units": "degree"})}
+    if state.map_updates:
+        coords["map_update"] = ("map_update", np.array(state.map_updates))
+        coords["map_cycles"] = ("map_update", cyc_end[np.array(state.map_updates) - 1])
+        data["cup_depth"] = (("map_update", "theta", "phi"), np.stack(state.maps_cup),
+                             {"units": "m", "long_name": "cup linear wear (cup mesh)"})
+        data["head_depth"] = (("map_update", "theta_head", "phi_head"),
+                              np.stack(state.maps_head),
+                              {"units": "m", "long_name": "head linear wear (head mesh)"})
+    if cup_sampler is not None:
+        seen = cup_sampler.seen(state.w_head)[0]
+        data["total_depth_cup_frame"] = (("theta", "phi"), state.w_cup + seen, {"units": "m",
+            "long_name": "cup wear plus head wear seen in the cup frame at t = 0"})
+    for tag in ("first", "last"):
+        c = getattr(state, f"{tag}_cycle")
+        if not c:
+            continue
+        coords["step_time"] = ("step", np.asarray(c["time"]), {"units": "s"})
+        for key in ("cup_step_volume", "head_step_volume", "h_min", "p_max"):
+            if key in c:
+                unit = {"h_min": "m", "p_max": "Pa"}.get(key, "m3")
+                data[f"{tag}_cycle_{key}"] = ("step", np.asarray(c[key]), {"units": unit})
+        for key in ("ml_pressure_mean", "ml_film_mean"):
+            if key in c:
+                unit = "Pa" if "pressure" in key else "m"
+                data[f"{tag}_cycle_{key}"] = ("phi", np.asarray(c[key]), {"units": unit})
+    sc = model.scenario
+    return xr.Dataset(data, coords=coords, attrs={
+        "title": "hipwear wear simulation",
+        "hipwear_version": __version__,
+        "scenario": dump_scenario(sc),
+        "wear_mode": sc.wear.mode,
+        "wear_coefficient_times_total_cycles": float(
+            (sc.wear.wear_coefficient if sc.wear.mode == "lubricated"
+             else sc.wear.dry_wear_coefficient) * sc.numerics.total_cycles),
+        "note": "lubricated results depend on k_w x cycles only",
+        "run_seconds": float(state.seconds),
+        "finished": int(state.updates_done == len(sc.numerics.update_cycles)),
+    })
+
+
+def history_csv(ds: xr.Dataset) -> str:
+    """The scalar history per update as CSV text (SI units)."""
+    keys = [k for k in ds.data_vars if ds[k].dims == ("update",)]
+    lines = [",".join(["update"] + keys)]
+    for i, u in enumerate(ds["update"].values):
+        lines.append(",".join([str(int(u))] + [f"{float(ds[k].values[i]):.9g}" for k in keys]))
+    return "\n".join(lines) + "\n"

@@ -32,7 +32,8 @@ cycle's wear by the cycles it stands for and adds it to the surfaces (Eq. 10,
 exact areas replace the midpoint form of Eq. 12).
 
 ``k_w`` and the number of cycles enter only as their product: doubling ``k_w`` and halving the
-cycles per update gives the same surfaces (bit for bit).
+cycles per update gives the same surfaces (bit for bit, as scaling by a power of two is exact;
+to round-off for other factors).
 
 Units: SI (m, Pa, s, N, rad) throughout; :func:`to_mm3`, :func:`to_um` and
 :func:`to_mm3_per_mc` convert at the edges.
