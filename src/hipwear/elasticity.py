@@ -441,11 +441,12 @@ def _regulariser(k: np.ndarray, h: float) -> np.ndarray:
 
 
 def _frf_interpolant(layers: tuple[ElasticLayer, ...], k_lo: float, k_hi: float,
-                     points_per_decade: int = 200):
-    """q(k) = k·FRF(k)/c − 1 (c = top layer's 2(1 − ν²)/E) as a cubic spline in log k.
+                     points_per_decade: int = 400):
+    """q(k) = k·FRF(k)/c − 1 (c = top layer's 2(1 − ν²)/E) from a cubic spline in log k.
 
-    q is smooth and bounded (−1 at k → 0, 0 for kt₁ → ∞); 200 points per decade of direct
-    solves interpolate it to < 1e-10 (tested). Beyond kt₁ = 40 it is 0.
+    The spline interpolates log(k·FRF/c), smooth in log k (→ log k + const as k → 0, → 0 for
+    kt₁ → ∞), so the FRF's *relative* error is uniform; 400 points per decade of direct solves
+    give < 1e-10 (tested). Beyond kt₁ = 40, q = 0.
     """
     from scipy.interpolate import CubicSpline
 
@@ -454,11 +455,11 @@ def _frf_interpolant(layers: tuple[ElasticLayer, ...], k_lo: float, k_hi: float,
     k_lo = min(k_lo, 0.5 * k_hi)
     n_tab = max(16, int(points_per_decade * math.log10(k_hi / k_lo)) + 1)
     k_tab = np.geomspace(k_lo * 0.999, k_hi * 1.001, n_tab)
-    spline = CubicSpline(np.log(k_tab), k_tab * layered_frf(k_tab, layers) / c - 1.0)
+    spline = CubicSpline(np.log(k_tab), np.log(k_tab * layered_frf(k_tab, layers) / c))
 
     def q(k: np.ndarray) -> np.ndarray:
         inside = k < k_tab[-1]
-        return np.where(inside, spline(np.log(np.clip(k, k_tab[0], k_tab[-1]))), 0.0)
+        return np.where(inside, np.expm1(spline(np.log(np.clip(k, k_tab[0], k_tab[-1])))), 0.0)
 
     return q
 
@@ -472,7 +473,7 @@ _MAX_MODES = 40_000_000
 
 def _layered_cup_correction(model: LayeredModel, n_theta: int, n_phi: int, ds_t: float,
                             ds_p: float, far_field: float | None = None,
-                            depth: float | None = None, points_per_decade: int = 200,
+                            depth: float | None = None, points_per_decade: int = 400,
                             check_tail: bool = True) -> np.ndarray:
     """K_cup − K_halfspace(top layer) at every cell offset, shape (2n_θ − 1, 2n_φ − 1).
 

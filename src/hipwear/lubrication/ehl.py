@@ -129,7 +129,9 @@ class _Preconditioner:
         self.g_rows = g_rows
         self.x_e = self.lu.solve(e_cols)
         s = -g_rows @ self.x_e
-        self.s_inv = np.linalg.inv(s)
+        # with few active contact rows the 3×3 Schur complement can be singular (e.g. a guess
+        # without contact): the pseudo-inverse keeps the preconditioner defined
+        self.s_inv = np.linalg.pinv(s, rcond=1e-12)
         self.n = m_pp.shape[0]
 
     def solve(self, r: np.ndarray) -> np.ndarray:

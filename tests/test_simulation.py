@@ -1,0 +1,149 @@
+"""Wear evolution loop: checkpoints, resume after SIGKILL, dry baseline, k_w × cycles."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from hipwear.config import scenario_from_dict, scenario_hash
+from hipwear.model import build_model
+from hipwear.simulation import (
+    CheckpointError,
+    Simulation,
+    load_checkpoint,
+    save_checkpoint,
+)
+
+TINY = {
+    "name": "tiny",
+    "numerics": {"n_theta": 16, "n_phi": 16, "steps_per_cycle": 8,
+                 "cycles_per_update": 250_000, "total_cycles": 1_500_000},
+}
+
+
+def _scenario(extra=None):
+    d = {k: dict(v) if isinstance(v, dict) else v for k, v in TINY.items()}
+    for key, val in (extra or {}).items():
+        d.setdefault(key, {}).update(val)
+    return scenario_from_dict(d)
+
+
+@pytest.fixture(scope="module")
+def tiny_run():
+    sc = _scenario()
+    sim = Simulation(build_model(sc))
+    return sc, sim, sim.run()
+
+
+def test_run_records_every_update_and_volumes_accumulate(tiny_run):
+    sc, sim, st = tiny_run
+    assert st.updates_done == len(sc.numerics.update_cycles) == 6
+    vols = np.array([r["cup_volume"] + r["head_volume"] for r in st.records])
+    rates = np.array([(r["cup_rate"] + r["head_rate"]) * r["update_cycles"] for r in st.records])
+    # Eq. 10–11: each update adds exactly its cycles × the cycle's wear volume
+    assert np.allclose(np.diff(np.concatenate([[0.0], vols])), rates, rtol=1e-9)
+    assert np.all(np.isfinite(st.w_cup)) and st.w_cup.min() >= 0 and st.w_head.min() >= 0
+    assert st.finished
+
+
+def test_checkpoint_round_trip_and_wrong_scenario(tmp_path, tiny_run):
+    sc, sim, st = tiny_run
+    path = save_checkpoint(st, tmp_path / "checkpoint.npz", scenario_hash(sc))
+    back = load_checkpoint(path, scenario_hash(sc))
+    assert back.updates_done == st.updates_done and back.records == st.records
+    assert np.array_equal(back.w_cup, st.w_cup) and np.array_equal(back.warm_p, st.warm_p)
+    with pytest.raises(CheckpointError, match="another scenario"):
+        load_checkpoint(path, "0" * 64)
+    (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        load_checkpoint(tmp_path / "bad.npz")
+
+
+def test_crash_while_writing_keeps_the_last_checkpoint(tmp_path, tiny_run, monkeypatch):
+    sc, sim, st = tiny_run
+    path = tmp_path / "checkpoint.npz"
+    save_checkpoint(st, path, scenario_hash(sc))
+    before = path.read_bytes()
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt("killed mid-write")
+
+    monkeypatch.setattr(np, "savez", boom)
+    with pytest.raises(KeyboardInterrupt):
+        save_checkpoint(st, path, scenario_hash(sc))
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.npz"]  # no temporary left
+
+
+def test_sigkill_then_resume_equals_uninterrupted(tmp_path, tiny_run):
+    sc, sim, ref = tiny_run
+    cfg = tmp_path / "tiny.toml"
+    from hipwear.config import save_scenario
+
+    save_scenario(sc, cfg)
+    out = tmp_path / "run"
+    exe = [sys.executable, "-m", "hipwear.cli"]
+    proc = subprocess.Popen(exe + ["run", str(cfg), "-o", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ck = out / "checkpoint.npz"
+    deadline = time.time() + 120
+    killed_at = None
+    while time.time() < deadline and proc.poll() is None:
+        if ck.exists():
+            try:
+                done = load_checkpoint(ck).updates_done
+            except CheckpointError:
+                done = 0
+            if done >= 2:
+                os.kill(proc.pid, signal.SIGKILL)
+                killed_at = done
+                break
+        time.sleep(0.02)
+    proc.wait(timeout=30)
+    assert killed_at is not None and killed_at < 6, "the run was not killed mid-way"
+    assert not (out / "result.nc").exists()
+    # re-running into the directory refuses without --overwrite
+    again = subprocess.run(exe + ["run", str(cfg), "-o", str(out)], capture_output=True,
+                           text=True)
+    assert again.returncode == 2 and "hipwear resume" in again.stderr
+    res = subprocess.run(exe + ["resume", str(out)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    with xr.open_dataset(out / "result.nc", engine="h5netcdf") as ds:
+        got_cup = ds["cup_depth"].values[-1]
+        got_head = ds["head_depth"].values[-1]
+        vols = ds["total_volume"].values
+    assert np.array_equal(got_cup, ref.w_cup)
+    assert np.array_equal(got_head, ref.w_head)
+    ref_vols = [r["cup_volume"] + r["head_volume"] for r in ref.records]
+    assert np.array_equal(vols, ref_vols)
+    # a finished run is not redone
+    res2 = subprocess.run(exe + ["resume", str(out)], capture_output=True, text=True)
+    assert res2.returncode == 0 and "already finished" in res2.stdout
+
+
+def test_dry_archard_rate_is_nearly_constant_and_lubricated_runs_in():
+    dry = Simulation(build_model(_scenario({"wear": {"mode": "dry"},
+                                            "numerics": {"n_theta": 24, "n_phi": 24}}))).run()
+    rate = np.array([r["cup_rate"] + r["head_rate"] for r in dry.records])
+    # Archard with a fixed load: ∫ p |v| dA changes only as the contact spreads (few %)
+    assert np.ptp(rate) / rate.mean() < 0.15
+    # dry wear: cup and head volumes agree closely (same p, v, no steep film law)
+    r = dry.records[-1]
+    assert abs(r["cup_volume"] / r["head_volume"] - 1) < 0.02
+
+
+def test_results_depend_on_kw_times_cycles_only():
+    a = _scenario({"wear": {"wear_coefficient": 2e-17}})
+    b = _scenario({"wear": {"wear_coefficient": 4e-17},
+                   "numerics": {"cycles_per_update": 125_000, "total_cycles": 750_000}})
+    sa = Simulation(build_model(a)).run()
+    sb = Simulation(build_model(b)).run()
+    # ×2 and ÷2 are exact in binary: the surfaces agree to round-off
+    assert np.allclose(sa.w_cup, sb.w_cup, rtol=1e-12, atol=1e-22)
+    assert np.allclose(sa.w_head, sb.w_head, rtol=1e-12, atol=1e-22)
