@@ -300,9 +300,9 @@ def test_thick_layer_reduces_to_halfspace():
 
 def test_layered_kernel_far_field_convergence():
     """Paper stack, Hertz load (a = 6 mm): the deflection converges as the periodic domain of
-    the layered correction grows (measured 9e-3, 3.6e-4, 4.0e-5, 4.7e-6 of the central
-    deflection at margins of 25, 50, 100, 200 mm vs 1.6 m; the raw sequence, without the
-    a-posteriori widening). The default margin (0.23 m) is within 2.8e-6 (bound 1e-5), far
+    the layered correction grows (measured 9e-3, 3.6e-4, 4.0e-5, 4.7e-6, 1.7e-7 of the central
+    deflection at margins of 25, 50, 100, 200, 400 mm vs 1.6 m; the raw sequence, without the
+    a-posteriori widening). The default margin (0.46 m) is within 6.8e-8 (bound 1e-6), far
     below the 1e-3 discretisation error of the grid."""
     a, p0 = 6e-3, 36e6
     p, _r, ds, n = _hertz_field(a, p0, 8, 2.0)
@@ -316,10 +316,11 @@ def test_layered_kernel_far_field_convergence():
 
     ref_d = deflection(1.6)
     centre = ref_d[n // 2, n // 2]
-    errs = [np.max(np.abs(deflection(ff) - ref_d)) / centre for ff in (0.025, 0.05, 0.1, 0.2)]
+    errs = [np.max(np.abs(deflection(ff) - ref_d)) / centre
+            for ff in (0.025, 0.05, 0.1, 0.2, 0.4)]
     assert all(e2 < e1 for e1, e2 in zip(errs[:-1], errs[1:], strict=True))
     default = el.DeformationOperator(PAPER, n, n, ds, ds, backend="scipy")(p)
-    assert np.max(np.abs(default - ref_d)) / centre < 1e-5
+    assert np.max(np.abs(default - ref_d)) / centre < 1e-6
 
 
 def test_layered_hertz_matches_hankel_reference():
@@ -342,6 +343,28 @@ def test_layered_hertz_matches_hankel_reference():
     assert np.max(np.abs(d[i0, i0:] - total)) / total[0] < 1e-3
     # and the backing matters: the layered central deflection is 1.57× the half-space one
     assert total[0] / ref.hertz_surface_displacement(0.0, a, p0, HS.composite_modulus / 2) > 1.5
+
+
+def test_far_field_widening_for_a_slowly_decaying_stack():
+    """A stiff wall on a very soft thin backing decays more slowly than the default margin
+    assumes: the a-posteriori check doubles the margin, cutting the kernel's image error from
+    9.4e-7 to 7.8e-8 of the central coefficient (vs a 1.5 m domain)."""
+    soft = el.LayeredModel((el.ElasticLayer(210e9, 0.3, 5e-3), el.ElasticLayer(1e8, 0.45, 1e-3)),
+                           210e9, 0.3)
+    n, ds = 24, 1.5e-3
+    k0 = el.influence_coefficients(soft, n, n, ds, ds)[n - 1, n - 1]
+    best = el._layered_cup_correction(soft, n, n, ds, ds, far_field=1.5, check_tail=False)
+    checked = el._layered_cup_correction(soft, n, n, ds, ds)
+    unchecked = el._layered_cup_correction(soft, n, n, ds, ds, check_tail=False)
+    assert np.max(np.abs(checked - best)) < 2e-7 * k0
+    assert np.max(np.abs(unchecked - best)) > 4 * np.max(np.abs(checked - best))
+
+
+def test_too_thin_top_layer_is_refused():
+    thin = el.LayeredModel((el.ElasticLayer(210e9, 0.3, 1e-6), el.ElasticLayer(2e9, 0.3, 1e-3)),
+                           210e9, 0.3)
+    with pytest.raises(ValueError, match="thickness"):
+        el.influence_coefficients(thin, 8, 8, 1e-4, 1e-4)
 
 
 def test_identical_split_layers_give_identical_kernel():

@@ -140,75 +140,6 @@ def cycle(
     )
 
 
-RUN_FILES = ("scenario.toml", "checkpoint.npz", "result.nc", "history.csv")
-
-
-def _finish_run(model, sim, state, out: Path) -> Path:
-    """Write the result file, the scalar history and the figures of a finished run."""
-    from .plots import plot_step_wear, plot_volumes, plot_wear_maps, plot_wear_rate
-    from .results import history_csv, simulation_dataset, write_dataset
-
-    ds = simulation_dataset(model, state, sim.cup_sampler)
-    path = write_dataset(ds, out / "result.nc")
-    (out / "history.csv").write_text(history_csv(ds))
-    label = model.scenario.name or "run"
-    plot_volumes([ds], [label], out / "fig3_volumes.png")
-    plot_wear_rate([ds], [label], out / "fig4_wear_rate.png")
-    plot_wear_maps(ds, out / "fig5_wear_maps.png",
-                   section_phi_deg=90.0 + model.scenario.bearing.inclination_deg)
-    plot_step_wear(ds, out / "fig7_step_wear.png")
-    return path
-
-
-def _run_loop(model, sim, state, out: Path, scenario_hash: str):
-    from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
-                               TimeRemainingColumn)
-
-    from .simulation import save_checkpoint
-    from .wear import to_mm3_per_mc
-
-    prog = Progress(TextColumn("[bold]update {task.completed}/{task.total}"), BarColumn(),
-                    TextColumn("{task.fields[cycles]}"), TextColumn("{task.fields[rate]}"),
-                    TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
-
-    def fields(st):
-        if not st.records:
-            return dict(cycles="0 cycles", rate="")
-        r = st.records[-1]
-        return dict(cycles=f"{st.cycles_done / 1e6:.3f} Mc",
-                    rate=f"{to_mm3_per_mc(r['cup_rate'] + r['head_rate']):.4f} mm³/Mc")
-
-    with prog:
-        task = prog.add_task("run", total=sim.n_updates, completed=state.updates_done,
-                             **fields(state))
-
-        def on_update(st):
-            save_checkpoint(st, out / "checkpoint.npz", scenario_hash)
-            prog.update(task, completed=st.updates_done, **fields(st))
-
-        return sim.run(state, on_update)
-
-
-def _execute(scenario, out: Path, state=None, map_every: int = 1) -> None:
-    from .config import scenario_hash
-    from .lubrication.ehl import ConvergenceError
-    from .model import build_model
-    from .simulation import Simulation
-
-    model = build_model(scenario)
-    sim = Simulation(model, map_every=map_every)
-    state = state or sim.initial_state()
-    try:
-        state = _run_loop(model, sim, state, out, scenario_hash(scenario))
-    except ConvergenceError as exc:
-        _fail(f"{exc}\nThe finished updates are kept in {out / 'checkpoint.npz'}.", 3)
-    path = _finish_run(model, sim, state, out)
-    r = state.records[-1]
-    typer.echo(f"done: {state.cycles_done} cycles in {state.seconds:.1f} s; total wear "
-               f"{(r['cup_volume'] + r['head_volume']) * 1e9:.4f} mm³ (cup "
-               f"{r['cup_volume'] * 1e9:.4f}, head {r['head_volume'] * 1e9:.4f}); wrote {path}")
-
-
 @app.command()
 def run(
     config: Optional[Path] = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
@@ -228,11 +159,28 @@ def run(
               + ("" if finished else f"continue it with `hipwear resume {out}`, or ")
               + "pass --overwrite to start again, or choose another -o directory")
     out.mkdir(parents=True, exist_ok=True)
+    from .runs import RUN_FILES
+
     for name in RUN_FILES:
         if (out / name).exists():
             (out / name).unlink()
     save_scenario(scenario, out / "scenario.toml")
     _execute(scenario, out, map_every=map_every)
+
+
+def _execute(scenario, out: Path, state=None, map_every: int = 1) -> None:
+    from .lubrication.ehl import ConvergenceError
+    from .runs import run_in_directory
+
+    try:
+        state = run_in_directory(scenario, out, state=state, map_every=map_every)
+    except ConvergenceError as exc:
+        _fail(f"{exc}\nThe finished updates are kept in {out / 'checkpoint.npz'}.", 3)
+    r = state.records[-1]
+    typer.echo(f"done: {state.cycles_done} cycles in {state.seconds:.1f} s; total wear "
+               f"{(r['cup_volume'] + r['head_volume']) * 1e9:.4f} mm³ (cup "
+               f"{r['cup_volume'] * 1e9:.4f}, head {r['head_volume'] * 1e9:.4f}); wrote "
+               f"{out / 'result.nc'}")
 
 
 @app.command()
@@ -265,21 +213,71 @@ def resume(
 
 @app.command()
 def study(
-    preset: Optional[str] = typer.Option(None, "--preset"),
-    config: Optional[Path] = typer.Option(None, "--config"),
-    out: Path = typer.Option(Path("study"), "-o", "--out"),
+    preset: Optional[str] = typer.Option(None, "--preset", help="paper | quick (default quick)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="Any scenario TOML; a "
+                                          "non-spherical cup_shape in it is compared too."),
+    out: Path = typer.Option(Path("study"), "-o", "--out", help="Output directory."),
+    dry: bool = typer.Option(True, "--dry/--no-dry", help="Also run the dry Archard baseline."),
+    verify_table: bool = typer.Option(True, "--verify/--no-verify",
+                                      help="Put the verification table in the report."),
 ) -> None:
-    """The pre-worn cup study (spherical run, Gaussian fit, pre-worn run, comparison)."""
-    typer.echo(
-        "hipwear study is not built yet.\n"
-        "Built so far: scenario configuration and presets, spherical mesh and frames, gaits,\n"
-        "cup shapes, rheology, elastic deformation (half-space and layered, DC-FFT), the\n"
-        "Reynolds discretisation and a coupled EHL step solver (steady, with cavitation and\n"
-        "boundary film). Not built yet: the transient gait cycle, the wear evolution, the fit\n"
-        "and the comparison report. Try `hipwear verify` and `hipwear plot gait`.",
-        err=True,
-    )
-    raise typer.Exit(1)
+    """The pre-worn cup study: spherical run, Gaussian fit (Eq. 3), pre-worn run, comparison.
+
+    Writes both NetCDF result files, fit.json, summary.json, the figures and report.html.
+    A stopped study resumes: finished runs are read back, an unfinished one continues."""
+    from .config import dump_scenario
+    from .lubrication.ehl import ConvergenceError
+    from .model import gait_samples
+    from .plots import (plot_gait, plot_ml_sections, plot_peak_films, plot_step_wear_runs,
+                        plot_volumes, plot_wear_maps, plot_wear_rate)
+    from .report import study_report
+    from .runs import run_in_directory
+    from .studies import preworn_study
+
+    base = _load(config, preset or (None if config else "quick"))
+    out.mkdir(parents=True, exist_ok=True)
+
+    def runner(sc, d):
+        run_in_directory(sc, d, label=sc.name or "run")
+
+    try:
+        res = preworn_study(base, out, runner, with_dry=dry, log=typer.echo)
+    except ConvergenceError as exc:
+        _fail(f"{exc}\nFinished runs and checkpoints are kept in {out}; rerun to continue.", 3)
+    runs = res["runs"]
+    lub = [r for r in runs if r.scenario.wear.mode == "lubricated"]
+    dsets = [r.dataset for r in lub]
+    labels = [r.label for r in lub]
+    figs = {}
+    figs["Fig. 2 – gait (load and angular velocities)"] = plot_gait(
+        gait_samples(base), out / "fig2_gait.png")
+    figs["Fig. 3 – accumulated wear of cup and head"] = plot_volumes(
+        [r.dataset for r in runs], [r.label for r in runs], out / "fig3_volumes.png")
+    figs["Fig. 4 – wear rate (cup + head)"] = plot_wear_rate(
+        [r.dataset for r in runs], [r.label for r in runs], out / "fig4_wear_rate.png")
+    phi_c = 90.0 + base.bearing.inclination_deg
+    for r, tag in zip(lub, ("fig5", "fig6", "fig6b", "fig6c")):
+        figs[f"{'Fig. 5' if tag == 'fig5' else 'Fig. 6'} – wear of the {r.label} joint"] = \
+            plot_wear_maps(r.dataset, out / f"{tag}_wear_{r.directory.name}.png", phi_c,
+                           title=r.label)
+    figs["Fig. 7 – share of the cycle's wear per time step"] = plot_step_wear_runs(
+        dsets, labels, out / "fig7_step_wear.png")
+    figs["Fig. 8 – film at the two load peaks of the last cycle"] = plot_peak_films(
+        dsets, labels, out / "fig8_peak_films.png", roughness=base.wear.roughness)
+    figs["Fig. 9 – cycle-averaged pressure and film, medial–lateral section"] = \
+        plot_ml_sections(dsets, labels, out / "fig9_ml_section.png")
+    rows = None
+    if verify_table:
+        from .verification import run_all
+
+        typer.echo("verification table …")
+        rows = run_all()
+    path = study_report(res["summary"], figs, dump_scenario(base), rows, out / "report.html")
+    red = res["summary"]["reductions"]
+    fit = res["fit"]
+    typer.echo(f"fit d = {fit.depth * 1e6:.3f} µm, σ = {fit.sigma_deg:.2f}°; pre-worn cup: "
+               f"{100 * red['total']:.0f} % less total wear, {100 * red['steady']:.0f} % lower "
+               f"steady-state rate; report: {path}")
 
 
 def main() -> None:  # pragma: no cover

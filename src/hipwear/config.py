@@ -655,7 +655,7 @@ class Numerics(_Model):
     load_tolerance: Real = _f(1e-4, gt=0, lt=0.1)
     periodicity_tolerance: Real = _f(1e-3, gt=0, lt=1)
     max_iterations: Int = _f(200, ge=1, le=10**7)
-    max_cycles: Int = _f(5, ge=1, le=1000)
+    max_cycles: Int = _f(10, ge=1, le=1000)
 
     @model_validator(mode="after")
     def _schedule(self) -> Numerics:

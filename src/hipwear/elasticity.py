@@ -27,8 +27,9 @@ Models (DESIGN.md §3.4):
   half-space. The cup's frequency-response function ũ/p̃(k) (:func:`layered_frf`) comes from a
   numerically stable global-matrix (transfer-matrix) solution of the layered Navier problem; its
   influence coefficients are Love's closed form for the top layer (exact singular part) plus a
-  smooth correction computed by FFT on an extended periodic domain (see
-  :func:`influence_coefficients`).
+  smooth, band-limited correction: a closed-form regulariser that removes the 1/k behaviour
+  of FRF_cup − FRF_halfspace at small k, and a Fourier series of the remainder on an extended
+  periodic domain, evaluated exactly at the cell offsets (see :func:`_layered_cup_correction`).
 
 FFT backend: pre-planned pyfftw (FFTW) transforms when pyfftw is installed (optional extra),
 otherwise ``scipy.fft``. Both transform only the non-padded rows on the row pass (the padded
@@ -40,6 +41,7 @@ from __future__ import annotations
 import math
 import os
 import time
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING
@@ -210,16 +212,12 @@ class LayeredModel:
     def total_thickness(self) -> float:
         return float(sum(x.thickness for x in self.layers))
 
-    def default_far_field(self) -> float:
-        """Margin (m) beyond which the layered kernel's periodic images are negligible.
+    def length_scale(self) -> float:
+        """The longer of the stack thickness and the top layer's bending length (m).
 
-        The cup's point-load response decays over the longer of the stack thickness and the
-        bending length of the top layer on the compliant layers below it, ℓ = (D c)^{1/4} with
-        D = E₁t₁³/(12(1 − ν₁²)) and c the column compliance of the lower layers (a plate on a
-        Winkler foundation). Twenty such lengths (0.23 m for the paper's stack) put the images
-        below 1e-6 of the central coefficient for the paper's stack (measured in
-        tests/test_elasticity.py); an a-posteriori check widens it where a stack's kernel
-        decays more slowly.
+        Bending length ℓ = (D c)^{1/4} of the top layer as a plate (D = E₁t₁³/(12(1 − ν₁²)))
+        on the lower layers as a Winkler foundation of compliance c (their column
+        compliances): 10.6 mm for the paper's stack, whose thickness, 11.5 mm, is longer.
         """
         top = self.layers[0]
         scale = self.total_thickness
@@ -227,7 +225,16 @@ class LayeredModel:
             d = top.youngs_modulus * top.thickness**3 / (12 * (1 - top.poisson_ratio**2))
             c = sum(x.column_compliance for x in self.layers[1:])
             scale = max(scale, (d * c) ** 0.25)
-        return 20.0 * scale
+        return scale
+
+    def default_far_field(self) -> float:
+        """Margin (m) of the periodic domain of the layered correction: 40 × :meth:`length_scale`.
+
+        For the paper's stack (0.46 m) the periodic images then change the deflection under a
+        contact-sized load by ~1e-8 of itself (tests/test_elasticity.py measures the sequence);
+        an a-posteriori check doubles it where a stack's kernel decays more slowly.
+        """
+        return 40.0 * self.length_scale()
 
 
 ElasticModel = HalfSpaceModel | LayeredModel
@@ -428,18 +435,6 @@ def _check_grid_args(n_theta, n_phi, ds_theta, ds_phi) -> tuple[int, int, float,
     return nt, nph, float(ds_theta), float(ds_phi)
 
 
-def _regulariser(k: np.ndarray, h: float) -> np.ndarray:
-    """(1 − g(k))/k with g = (4/3)e^{−kh} − (1/3)e^{−2kh}; g(0) = 1, 1 − g = (2/3)kh + O(k³).
-
-    Only even powers of k remain in (1 − g)/k up to k³, so the real-space remainder of the
-    correction decays like r⁻⁵ and its periodic images are negligible.
-    """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        one_minus_g = -(4.0 / 3.0) * np.expm1(-k * h) + (1.0 / 3.0) * np.expm1(-2.0 * k * h)
-        out = one_minus_g / k
-    return np.where(k > 0, out, 2.0 * h / 3.0)
-
-
 def _frf_interpolant(layers: tuple[ElasticLayer, ...], k_lo: float, k_hi: float,
                      points_per_decade: int = 400):
     """q(k) = k·FRF(k)/c − 1 (c = top layer's 2(1 − ν²)/E) from a cubic spline in log k.
@@ -464,9 +459,11 @@ def _frf_interpolant(layers: tuple[ElasticLayer, ...], k_lo: float, k_hi: float,
     return q
 
 
-#: a-posteriori check of the extended domain: the cup kernel at 3/4 of the far-field margin
-#: must be below this fraction of its central value (else the margin is doubled).
-_TAIL_TOL = 1e-5
+#: a-posteriori check of the extended domain: the cup kernel per unit load at the far edge of
+#: the periodic domain must be below this fraction of the half-space point response at one
+#: length scale, (1 − ν²)/(πEℓ) (else the margin is doubled). The paper's stack gives 2e-5
+#: at the default margin and 1e-4 at half of it.
+_TAIL_TOL = 1e-4
 #: largest number of wavenumbers of the correction's Fourier sum (memory guard).
 _MAX_MODES = 40_000_000
 
@@ -494,9 +491,9 @@ def _layered_cup_correction(model: LayeredModel, n_theta: int, n_phi: int, ds_t:
     accuracy, and the cost scales with (k_c L)², not with the number of cells in the domain.
 
     The periodic images are what ``far_field`` (default :meth:`LayeredModel.default_far_field`)
-    controls. With ``check_tail`` the cup kernel is measured at distances ≥ 3/4 far_field along
-    both axes; above 1e-5 of the central coefficient the margin is doubled and the sum redone
-    (at most three times).
+    controls. With ``check_tail`` the cup kernel is measured at the far edge of the periodic
+    domain along both axes; where it has not decayed (see ``_TAIL_TOL``) the margin is doubled
+    and the sum redone (at most three times, then a RuntimeWarning).
     """
     top = model.layers[0]
     c = top.halfspace_compliance
@@ -529,9 +526,11 @@ def _layered_cup_correction(model: LayeredModel, n_theta: int, n_phi: int, ds_t:
         kp = 2 * np.pi / len_p * np.arange(int(k_cut * len_p / (2 * np.pi)) + 2)
         if kt.size * kp.size > _MAX_MODES:
             raise ValueError(
-                f"LayeredModel: top layer thickness {top.thickness!r} m with far_field "
-                f"{margin!r} m needs {kt.size * kp.size} Fourier modes (limit {_MAX_MODES}); "
-                "use a thicker top layer or a smaller far_field")
+                f"LayeredModel.layers[0].thickness = {top.thickness!r} m is too thin for a "
+                f"{len_t:.3g} m × {len_p:.3g} m kernel domain: the layered correction would "
+                f"need {kt.size * kp.size} Fourier modes (limit {_MAX_MODES}); allowed: a top "
+                "layer thicker than about 1e-4 of the domain (fold a thin coating into the "
+                "layer below)")
         q = _frf_interpolant(model.layers, min(kt[1], kp[1]), math.hypot(kt[-1], kp[-1]),
                              points_per_decade)
         wt = np.where(np.arange(kt.size) == 0, 1.0, 2.0)  # cosine series: ±k pairs
@@ -545,13 +544,25 @@ def _layered_cup_correction(model: LayeredModel, n_theta: int, n_phi: int, ds_t:
         quarter = cos_t @ (spec @ cos_p.T)  # offsets (i, j) >= 0
         if not check_tail:
             break
-        far_t = np.arange(0.75 * margin, 0.5 * len_t + ds_t, ds_t)
-        far_p = np.arange(0.75 * margin, 0.5 * len_p + ds_p, ds_p)
+        # a-posteriori check: the cup kernel at the points of the periodic domain farthest
+        # from the origin (distance L/2, or from 3/4 of the margin where the domain reaches
+        # that far). There it is at least its images' size in the kernel's span (which come
+        # from >= margin away) as long as it decays. Normalised per unit load by the
+        # half-space point response at one length scale, (1 − ν²)/(πE ℓ).
+        d_t = min(0.75 * margin, 0.5 * len_t - ds_t)
+        d_p = min(0.75 * margin, 0.5 * len_p - ds_p)
+        far_t = np.arange(d_t, 0.5 * len_t + 0.5 * ds_t, ds_t)
+        far_p = np.arange(d_p, 0.5 * len_p + 0.5 * ds_p, ds_p)
         tail_t = np.cos(np.outer(far_t, kt)) @ spec.sum(axis=1) + cup_far(far_t, 0.0)
         tail_p = np.cos(np.outer(far_p, kp)) @ spec.sum(axis=0) + cup_far(0.0, far_p)
-        tail = max(np.max(np.abs(tail_t), initial=0.0), np.max(np.abs(tail_p), initial=0.0))
-        centre = abs(quarter[0, 0] + float(cup_far(0.0, 0.0)))
-        if tail <= _TAIL_TOL * centre:
+        tail = max(np.max(np.abs(tail_t)), np.max(np.abs(tail_p))) / (4 * a * b)
+        if tail <= _TAIL_TOL * c_love / model.length_scale():
+            break
+        if _attempt == 3:
+            warnings.warn(
+                f"LayeredModel: the layered kernel has not decayed within far_field = "
+                f"{margin!r} m (tail {tail:.3g} m/N); its periodic images may be significant. "
+                "Set LayeredModel.far_field larger.", RuntimeWarning, stacklevel=3)
             break
         margin *= 2.0
     full = np.empty((2 * n_theta - 1, 2 * n_phi - 1))
@@ -576,7 +587,7 @@ def influence_coefficients(model: HalfSpaceModel | LayeredModel, n_theta: int, n
     * :class:`HalfSpaceModel`: (2/(πE′)) ∬_cell dA/r, Love's closed form.
     * :class:`LayeredModel`: the head's half-space (Love, E_head, ν_head) plus the layered cup,
       which is Love's half-space for the top layer plus the smooth layered correction of
-      :func:`_layered_cup_correction` (exact singular part, FFT-computed long-range part).
+      :func:`_layered_cup_correction` (exact singular part, Fourier-series long-range part).
     """
     nt, nph, ds_t, ds_p = _check_grid_args(n_theta, n_phi, ds_theta, ds_phi)
     if isinstance(model, HalfSpaceModel):
@@ -590,7 +601,7 @@ def influence_coefficients(model: HalfSpaceModel | LayeredModel, n_theta: int, n
     else:
         raise ValueError(
             f"model = {model!r}; allowed: HalfSpaceModel or LayeredModel")
-    # enforce the exact symmetry (round-off of the FFT part) so the spectrum is real
+    # enforce the exact symmetry (round-off of the Fourier part) so the spectrum is real
     kern = 0.25 * (kern + kern[::-1, :] + kern[:, ::-1] + kern[::-1, ::-1])
     return kern
 
@@ -611,9 +622,12 @@ def available_backends() -> tuple[str, ...]:
     return ("pyfftw", "scipy") if _have_pyfftw() else ("scipy",)
 
 
-def _default_threads(n_theta: int, n_phi: int) -> int:
-    # measured (DESIGN.md §7, benchmarks/bench_workunit.py): a second thread pays from 256²
-    return 1 if n_theta * n_phi < 256 * 256 else min(2, os.cpu_count() or 1)
+def _default_threads(n_theta: int, n_phi: int, backend: str) -> int:
+    """Measured (benchmarks/bench_workunit.py, 2 cores): a second FFTW thread pays from 256²;
+    scipy.fft's ``workers=2`` was slower than 1 at every size."""
+    if backend == "scipy" or n_theta * n_phi < 256 * 256:
+        return 1
+    return min(2, os.cpu_count() or 1)
 
 
 class DeformationOperator:
@@ -625,7 +639,9 @@ class DeformationOperator:
     unsafe to call from several threads at once.
 
     ``backend``: "auto" (pyfftw if installed, else scipy), "pyfftw" or "scipy".
-    ``threads``: FFT threads (None: 1 below 256², else 2).
+    ``threads``: FFT threads (None: pyfftw 1 below 256² and 2 from 256²; scipy 1).
+    ``kernel``: precomputed coefficients of shape (2n_θ − 1, 2n_φ − 1), even in both offsets
+    (default: :func:`influence_coefficients` of ``model``; ``model`` is then only a label).
     """
 
     __slots__ = ("_model", "_nt", "_np", "_ds", "_kernel", "_backend", "_threads",
@@ -642,7 +658,7 @@ class DeformationOperator:
         if backend == "pyfftw" and not _have_pyfftw():
             raise ValueError("backend = 'pyfftw' but pyfftw is not installed (pip install pyfftw)")
         if threads is None:
-            threads = _default_threads(nt, nph)
+            threads = _default_threads(nt, nph, backend)
         if int(threads) < 1:
             raise ValueError(f"threads = {threads!r}; must be >= 1")
         if kernel is None:
@@ -650,6 +666,11 @@ class DeformationOperator:
         kernel = np.array(kernel, dtype=float)
         if kernel.shape != (2 * nt - 1, 2 * nph - 1):
             raise ValueError(f"kernel shape {kernel.shape}; expected {(2 * nt - 1, 2 * nph - 1)}")
+        scale = np.max(np.abs(kernel))
+        if not (np.all(np.isfinite(kernel)) and np.max(np.abs(kernel - kernel[::-1, ::-1]))
+                <= 1e-12 * scale and np.max(np.abs(kernel - kernel[::-1, :])) <= 1e-12 * scale):
+            raise ValueError("kernel must be finite and even in di and in dj (K[-di, dj] = "
+                             "K[di, -dj] = K[di, dj])")
         kernel.setflags(write=False)
         s = object.__setattr__
         s(self, "_frozen", False)

@@ -257,3 +257,92 @@ def plot_step_wear(ds, path: str | Path, title: str | None = None) -> Path:
     if title:
         fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_peak_films(datasets, labels, path: str | Path, roughness: float = 40e-9,
+                    cycle: str = "last", title: str | None = None) -> Path:
+    """Film contours at the two load peaks of the first or last cycle of each run (Fig. 8),
+    with the λ = 3 line; one row per run."""
+    rows = len(datasets)
+    fig, axes = plt.subplots(rows, 2, figsize=(10.0, 4.2 * rows), constrained_layout=True,
+                             squeeze=False)
+    top = 4 * 3 * roughness * 1e9
+    for r, (ds, lab) in enumerate(zip(datasets, labels)):
+        films = ds[f"{cycle}_cycle_peak_film"].values * 1e9
+        steps = ds[f"{cycle}_cycle_peak_step"].values
+        th = ds["theta_deg"].values
+        ph = ds["phi_deg"].values
+        near = np.any(films < 1000.0, axis=0)
+        ii, jj = np.nonzero(near) if near.any() else (np.arange(len(th)), np.arange(len(ph)))
+        pad = max(2, len(th) // 32)
+        si = slice(max(ii.min() - pad, 0), min(ii.max() + pad + 1, len(th)))
+        sj = slice(max(jj.min() - pad, 0), min(jj.max() + pad + 1, len(ph)))
+        t = ds["step_time"].values
+        period = t[1] * len(t)
+        for c, (h, k) in enumerate(zip(films, steps)):
+            ax = axes[r][c]
+            cs = ax.contourf(ph[sj], th[si], np.minimum(h[si, sj], top),
+                             levels=np.linspace(0, top, 25), cmap="viridis", extend="max")
+            ax.contour(ph[sj], th[si], h[si, sj], levels=[3 * roughness * 1e9], colors="w",
+                       linewidths=1.0)
+            fig.colorbar(cs, ax=ax, label="film thickness (nm)")
+            ax.set_title(f"{lab}: {100 * t[int(k)] / period:.0f} % of the {cycle} cycle, "
+                         f"min {h.min():.1f} nm", fontsize=9)
+            ax.set_xlabel("φ (degree)")
+            ax.set_ylabel("θ (degree)")
+            ax.set_aspect("equal")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_ml_sections(datasets, labels, path: str | Path, title: str | None = None) -> Path:
+    """Cycle-averaged pressure and film on the medial–lateral section θ = 90° in the first and
+    the last cycle of each run (the paper's Fig. 9)."""
+    fig, axes = plt.subplots(2, len(datasets), figsize=(5.5 * len(datasets), 6.5),
+                             constrained_layout=True, squeeze=False, sharex=True)
+    for c, (ds, lab) in enumerate(zip(datasets, labels)):
+        ph = ds["phi_deg"].values
+        for tag, ls in (("first", "--"), ("last", "-")):
+            if f"{tag}_cycle_ml_pressure_mean" in ds:
+                axes[0][c].plot(ph, ds[f"{tag}_cycle_ml_pressure_mean"].values / 1e6, ls,
+                                label=f"{tag} cycle")
+            if f"{tag}_cycle_ml_film_mean" in ds:
+                axes[1][c].plot(ph, ds[f"{tag}_cycle_ml_film_mean"].values * 1e9, ls,
+                                label=f"{tag} cycle")
+        axes[0][c].set_title(lab)
+        axes[0][c].set_ylabel("mean pressure (MPa)")
+        axes[1][c].set_ylabel("mean film (nm)")
+        axes[1][c].set_yscale("log")
+        axes[1][c].set_xlabel("φ on θ = 90° (degree)")
+        for ax in axes[:, c]:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_step_wear_runs(datasets, labels, path: str | Path) -> Path:
+    """Fig. 7 for several runs: per-step wear share, first and last cycle, one row per run."""
+    rows = len(datasets)
+    fig, axes = plt.subplots(rows, 2, figsize=(11.0, 3.6 * rows), constrained_layout=True,
+                             squeeze=False, sharey=True)
+    for r, (ds, lab) in enumerate(zip(datasets, labels)):
+        t = ds["step_time"].values
+        period = t[1] * len(t)
+        for c, tag in enumerate(("first", "last")):
+            ax = axes[r][c]
+            cup = ds[f"{tag}_cycle_cup_step_volume"].values
+            head = ds[f"{tag}_cycle_head_step_volume"].values
+            total = max(float(cup.sum() + head.sum()), 1e-300)
+            x = 100 * t / period
+            ax.bar(x, 100 * cup / total, width=100.0 / len(t), label="cup", color="C0")
+            ax.bar(x, 100 * head / total, width=100.0 / len(t), bottom=100 * cup / total,
+                   label="head", color="C1")
+            ax.set_title(f"{lab}: {tag} cycle", fontsize=9)
+            ax.set_xlabel("gait cycle (%)")
+            ax.grid(alpha=0.3)
+        axes[r][0].set_ylabel("share of the cycle's wear (%)")
+        axes[r][0].legend(fontsize=8)
+    return _save(fig, path)

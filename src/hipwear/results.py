@@ -194,6 +194,13 @@ def simulation_dataset(model, state, cup_sampler=None) -> xr.Dataset:
             if key in c:
                 unit = "Pa" if "pressure" in key else "m"
                 data[f"{tag}_cycle_{key}"] = ("phi", np.asarray(c[key]), {"units": unit})
+        if "peak_steps" in c:
+            coords["peak"] = ("peak", np.arange(len(c["peak_steps"])))
+            data[f"{tag}_cycle_peak_step"] = ("peak", np.asarray(c["peak_steps"]))
+            for key, unit in (("peak_pressure", "Pa"), ("peak_film", "m")):
+                if key in c:
+                    data[f"{tag}_cycle_{key}"] = (("peak", "theta", "phi"),
+                                                  np.asarray(c[key]), {"units": unit})
     sc = model.scenario
     return xr.Dataset(data, coords=coords, attrs={
         "title": "hipwear wear simulation",

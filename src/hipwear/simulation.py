@@ -34,7 +34,7 @@ from . import wear as wear_mod
 from .lubrication.cycle import CycleResult, run_periodic_cycle
 from .lubrication.ehl import StepInput
 from .model import Model, cycle_settings
-from .results import ml_section
+from .results import load_peaks, ml_section
 
 __all__ = [
     "SimulationState",
@@ -86,6 +86,12 @@ def _cycle_summary(model: Model, cyc: CycleResult | None, cw: wear_mod.CycleWear
         out["ml_film_mean"] = ml_section(grid, h.mean(axis=0))
         out["h_min"] = np.asarray(h.reshape(len(h), -1).min(axis=1), float)
     out["p_max"] = np.asarray(p.reshape(len(p), -1).max(axis=1), float)
+    # fields at the two load peaks (the paper's Fig. 8)
+    peaks = np.array(load_peaks(model.samples.load), dtype=int)
+    out["peak_steps"] = peaks
+    out["peak_pressure"] = np.asarray(p[peaks], float)
+    if h is not None:
+        out["peak_film"] = np.asarray(h[peaks], float)
     return out
 
 

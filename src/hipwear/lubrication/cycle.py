@@ -29,7 +29,7 @@ __all__ = ["CycleSettings", "CycleResult", "run_cycle", "run_periodic_cycle"]
 @dataclass(frozen=True)
 class CycleSettings:
     periodicity_tolerance: float = 1e-3
-    max_cycles: int = 5
+    max_cycles: int = 10
     max_substeps: int = 4  # a step that fails is retried with 2, 4, … sub-steps (up to this many)
 
 

@@ -185,7 +185,7 @@ def layered_kernel() -> list[Row]:
     ref_d = deflection(1.6)
     centre = float(ref_d[n // 2, n // 2])
     prev = math.inf
-    for ff in (0.05, 0.1, 0.2):
+    for ff in (0.05, 0.1, 0.2, 0.4):
         e = float(np.max(np.abs(deflection(ff) - ref_d)) / centre)
         rows.append(Row.check(case, f"far field {ff*1e3:g} mm vs 1.6 m: max rel. change "
                               "(must fall)", e, prev))
@@ -193,7 +193,7 @@ def layered_kernel() -> list[Row]:
     default = el.DeformationOperator(_PAPER, n, n, ds, ds)(p)
     rows.append(Row.check(case, f"default far field ({_PAPER.default_far_field()*1e3:g} mm) vs "
                           "1.6 m: max rel. change", float(np.max(np.abs(default - ref_d))
-                                                          / centre), 1e-5))
+                                                          / centre), 1e-6))
     # Hertz load on the paper stack + head: DC-FFT vs Johnson + Hankel quadrature of the FRF
     p, r, ds, n = _hertz_field(a, p0, 32, 1.6)
     d = el.DeformationOperator(_PAPER, n, n, ds, ds)(p)

@@ -1,0 +1,144 @@
+"""A self-contained HTML report of a study (figures embedded, no server, no external files)."""
+
+from __future__ import annotations
+
+import base64
+import html
+from pathlib import Path
+
+__all__ = ["study_report"]
+
+_CSS = """
+body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;
+color:#222;line-height:1.45}
+h1{font-size:1.6em}h2{font-size:1.25em;border-bottom:1px solid #ccc;padding-bottom:.2em;
+margin-top:2em}
+table{border-collapse:collapse;margin:1em 0;font-size:.92em}
+td,th{border:1px solid #bbb;padding:.3em .6em;text-align:right}
+th{background:#f0f0f0}td:first-child,th:first-child{text-align:left}
+.fail{color:#b00;font-weight:bold}.note{color:#555;font-size:.9em}
+img{max-width:100%;border:1px solid #ddd;margin:.5em 0}
+pre{background:#f7f7f7;padding:.8em;overflow-x:auto;font-size:.8em}
+"""
+
+
+def _img(path: Path) -> str:
+    data = base64.b64encode(Path(path).read_bytes()).decode()
+    return f'<img alt="{html.escape(Path(path).stem)}" src="data:image/png;base64,{data}">'
+
+
+def _table(header, rows) -> str:
+    out = ["<table><tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr>"]
+    for r in rows:
+        cells = []
+        for v in r:
+            cls = ' class="fail"' if v == "NO" else ""
+            cells.append(f"<td{cls}>{html.escape(str(v))}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    return "\n".join(out) + "</table>"
+
+
+def _rate(v) -> str:  # m³/cycle → mm³/Mc
+    if isinstance(v, tuple | list):
+        return "–".join(f"{x * 1e15:.3g}" for x in v)
+    return "" if v is None else f"{v * 1e15:.3g}"
+
+
+def _um(v) -> str:
+    return "" if v is None else f"{v * 1e6:.3g}"
+
+
+def _mc(v) -> str:
+    return "" if v is None else f"{v / 1e6:.3g}"
+
+
+def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
+                 verification_rows=None, path: str | Path = "report.html") -> Path:
+    """Write the report: scenario, fit, the study's numbers beside the paper's and the
+    simulator's (Table 2), the figures, and the verification table."""
+    runs = summary["runs"]
+    paper = summary["paper"]
+    sph = runs.get("spherical", {})
+    pre = runs.get("pre-worn", {})
+    fit = summary["fit"]
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>hipwear study</title>"
+             f"<style>{_CSS}</style></head><body>",
+             "<h1>Does a pre-worn cup wear less? — hipwear study</h1>",
+             "<p class='note'>Spherical metal-on-metal joint against a cup machined to the "
+             "Gaussian fit (Eq. 3) of its own worn geometry, same gait, fluid and wear law. "
+             "Lubricated results depend on k<sub>w</sub> × cycles only: here "
+             f"{summary['wear_coefficient_times_total_cycles']:.4g} m³/(N·m). "
+             "The gait is a reconstruction of the ProSim cycle (the paper's Fig. 2 is not "
+             "available), so trends and ratios are expected to hold more tightly than absolute "
+             "rates.</p>"]
+    parts.append("<h2>Fitted pre-worn geometry (Eq. 3)</h2>")
+    parts.append(_table(
+        ["quantity", "this study", "paper"],
+        [["depth d (µm)", f"{fit['depth'] * 1e6:.3f}", "1.25"],
+         ["σ (degree)", f"{fit['sigma_deg']:.2f}", "15"],
+         ["centre θ₀, φ₀ (degree)", f"{fit['theta0_deg']:.1f}, {fit['phi0_deg']:.1f}",
+          "contact at φ = 135°"],
+         ["R² (area weighted)", f"{fit['r_squared']:.3f}", ""],
+         ["rms residual (µm)", f"{fit['residual_rms'] * 1e6:.3g}", ""]]))
+    ps, pp = paper["spherical"], paper["preworn"]
+    red = summary["reductions"]
+    rows = [
+        ["running-in wear rate (mm³/Mc)", _rate(sph.get("running_in_rate")),
+         _rate(ps["running_in_rate"]), _rate(pre.get("running_in_rate")),
+         _rate(pp["running_in_rate"])],
+        ["steady-state wear rate (mm³/Mc)", _rate(sph.get("steady_rate")),
+         _rate(ps["steady_rate"]), _rate(pre.get("steady_rate")), _rate(pp["steady_rate"])],
+        ["transition (Mc)", _mc(sph.get("transition_cycles")), _mc(ps["transition_cycles"]),
+         _mc(pre.get("transition_cycles")), _mc(pp["transition_cycles"])],
+        ["total wear at the end (mm³)", f"{sph.get('total_volume', 0) * 1e9:.4g}", "",
+         f"{pre.get('total_volume', 0) * 1e9:.4g}", ""],
+        ["max depth, cup (µm)", _um(sph.get("cup_max_depth")), _um(ps["cup_max_depth"]),
+         _um(pre.get("cup_max_depth")), _um(pp["cup_max_depth"])],
+        ["max depth, head (µm)", _um(sph.get("head_max_depth")), _um(ps["head_max_depth"]),
+         _um(pre.get("head_max_depth")), _um(pp["head_max_depth"])],
+        ["cup / head volume", f"{sph.get('cup_to_head_volume', 0):.3g}", "≈ 1.1",
+         f"{pre.get('cup_to_head_volume', 0):.3g}", ""],
+        ["contact centre φ (degree)", f"{sph.get('contact_phi_deg', 0):.1f}", "135",
+         f"{pre.get('contact_phi_deg', 0):.1f}", ""],
+        ["h_min at the load peaks, last cycle (nm)",
+         ", ".join(f"{v * 1e9:.1f}" for v in sph.get("h_min_peaks_last_cycle", [])), "20, 20",
+         ", ".join(f"{v * 1e9:.1f}" for v in pre.get("h_min_peaks_last_cycle", [])), "20, 20"],
+    ]
+    parts.append("<h2>The study's numbers beside the paper's</h2>")
+    parts.append(_table(["quantity", "spherical (this study)", "spherical (paper)",
+                         "pre-worn (this study)", "pre-worn (paper)"], rows))
+    parts.append(_table(
+        ["reduction by the pre-worn cup", "this study", "paper"],
+        [["total wear", f"{100 * red['total']:.0f} %", "≈ 50 %"],
+         ["steady-state wear rate", f"{100 * red['steady']:.0f} %", "≈ 40 %"],
+         ["running-in wear rate", f"{100 * red['running_in']:.0f} %", ""],
+         ["pre-worn cup loses its running-in stage",
+          "yes" if summary["preworn_loses_running_in"] else "no", "yes (transition by 0.25 Mc)"]]))
+    sim = paper["simulator"]
+    parts.append("<h2>Against the hip simulator (the paper's Table 2)</h2>")
+    others = [(k, v) for k, v in runs.items() if k not in ("spherical", "pre-worn")]
+    parts.append(_table(
+        ["", "Al-Hajjar et al. 2013 (simulator)", "paper (spherical)", "this study (spherical)"]
+        + [k for k, _ in others],
+        [["running-in rate (mm³/Mc)", _rate(sim["running_in_rate"]),
+          _rate(ps["running_in_rate"]), _rate(sph.get("running_in_rate"))]
+         + [_rate(v.get("running_in_rate")) for _, v in others],
+         ["steady-state rate (mm³/Mc)", _rate(sim["steady_rate"]), "0.05–0.08",
+          _rate(sph.get("steady_rate"))] + [_rate(v.get("steady_rate")) for _, v in others]]))
+    parts.append("<h2>Figures</h2>")
+    for caption, p in figures.items():
+        if Path(p).exists():
+            parts.append(f"<h3>{html.escape(caption)}</h3>{_img(p)}")
+    if verification_rows is not None:
+        from .verification import rows_to_table
+
+        header, *body = rows_to_table(verification_rows)
+        n_fail = sum(not r.passed for r in verification_rows)
+        parts.append(f"<h2>Verification (hipwear verify): {len(body) - n_fail} passed, "
+                     f"{n_fail} failed</h2>")
+        parts.append(_table(header, body))
+    parts.append("<h2>Scenario</h2><pre>" + html.escape(scenario_toml) + "</pre>")
+    parts.append("</body></html>")
+    path = Path(path)
+    path.write_text("\n".join(parts), encoding="utf-8")
+    return path

@@ -1,0 +1,104 @@
+"""A wear run in a directory: scenario file, checkpoints, result file, history and figures.
+
+The file side of :mod:`hipwear.simulation` (which stays free of files): used by
+``hipwear run``, ``hipwear resume`` and the studies. Layout of a run directory::
+
+    scenario.toml    the validated scenario (written before the first update)
+    checkpoint.npz   the state after the last finished update (atomic)
+    result.nc        the result dataset (NetCDF4), written when the run finishes
+    history.csv      the scalar history per update
+    fig*.png         Figs. 3, 4, 5–6 and 7 of the run
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .config import Scenario, scenario_hash
+
+__all__ = ["RUN_FILES", "run_in_directory", "finish_run"]
+
+RUN_FILES = ("scenario.toml", "checkpoint.npz", "result.nc", "history.csv")
+
+
+def finish_run(model, sim, state, out: Path) -> Path:
+    """Write the result file, the scalar history and the figures of a finished run."""
+    from .plots import plot_step_wear, plot_volumes, plot_wear_maps, plot_wear_rate
+    from .results import history_csv, simulation_dataset, write_dataset
+
+    ds = simulation_dataset(model, state, sim.cup_sampler)
+    path = write_dataset(ds, out / "result.nc")
+    (out / "history.csv").write_text(history_csv(ds))
+    label = model.scenario.name or "run"
+    plot_volumes([ds], [label], out / "fig3_volumes.png")
+    plot_wear_rate([ds], [label], out / "fig4_wear_rate.png")
+    plot_wear_maps(ds, out / "fig5_wear_maps.png",
+                   section_phi_deg=90.0 + model.scenario.bearing.inclination_deg)
+    plot_step_wear(ds, out / "fig7_step_wear.png")
+    return path
+
+
+def _progress(sim, state, label: str):
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    prog = Progress(TextColumn(f"[bold]{label}" + " update {task.completed}/{task.total}"),
+                    BarColumn(), TextColumn("{task.fields[cycles]}"),
+                    TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"),
+                    TimeRemainingColumn())
+    return prog
+
+
+def _fields(st) -> dict:
+    from .wear import to_mm3_per_mc
+
+    if not st.records:
+        return dict(cycles="0 cycles", rate="")
+    r = st.records[-1]
+    return dict(cycles=f"{st.cycles_done / 1e6:.3f} Mc",
+                rate=f"{to_mm3_per_mc(r['cup_rate'] + r['head_rate']):.4f} mm³/Mc")
+
+
+def run_in_directory(scenario: Scenario, out: Path, state=None, map_every: int = 1,
+                     resume: bool = True, progress: bool = True, label: str | None = None):
+    """Run ``scenario`` in ``out`` to the end, checkpointing after every update.
+
+    With ``resume`` and no ``state`` given, a checkpoint of the same scenario in ``out`` is
+    continued. Returns the final :class:`~hipwear.simulation.SimulationState`.
+    """
+    from .model import build_model
+    from .simulation import Simulation, load_checkpoint, save_checkpoint
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    h = scenario_hash(scenario)
+    model = build_model(scenario)
+    sim = Simulation(model, map_every=map_every)
+    ck = out / "checkpoint.npz"
+    if state is None and resume and ck.exists():
+        state = load_checkpoint(ck, h)
+    state = state or sim.initial_state()
+
+    def save(st):
+        save_checkpoint(st, ck, h)
+
+    if progress:
+        prog = _progress(sim, state, label or (scenario.name or "run"))
+        with prog:
+            task = prog.add_task("run", total=sim.n_updates, completed=state.updates_done,
+                                 **_fields(state))
+
+            def on_update(st):
+                save(st)
+                prog.update(task, completed=st.updates_done, **_fields(st))
+
+            state = sim.run(state, on_update)
+    else:
+        state = sim.run(state, save)
+    finish_run(model, sim, state, out)
+    return state
