@@ -95,7 +95,7 @@ def test_quick_preset_differs_only_in_numerics():
     assert q.pop("numerics") != p.pop("numerics")
     assert p == q
     n = preset("quick").numerics
-    assert (n.n_theta, n.n_phi, n.steps_per_cycle) == (64, 64, 40)
+    assert (n.n_theta, n.n_phi, n.steps_per_cycle) == (48, 48, 32)
     assert n.total_cycles == 2_000_000 and n.n_updates == 20
 
 

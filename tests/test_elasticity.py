@@ -64,6 +64,8 @@ def test_composite_modulus_cocrmo():
         (lambda: el.influence_coefficients("rigid", 4, 4, 1e-4, 1e-4), "model"),
         (lambda: el.layered_frf(-1.0, el.PAPER_CUP_LAYERS), "k"),
         (lambda: el.DeformationOperator(HS, 4, 4, 1e-4, 1e-4, backend="numpy"), "backend"),
+        (lambda: el.DeformationOperator(HS, 2, 2, 1e-4, 1e-4, kernel=np.arange(9.0).reshape(3, 3)),
+         "kernel"),
     ],
 )
 def test_bad_input_raises_value_error_naming_the_field(ctor, field):

@@ -280,6 +280,33 @@ def study(
                f"steady-state rate; report: {path}")
 
 
+@app.command("config-reference")
+def config_reference_cmd(
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Write to this file."),
+) -> None:
+    """Print the scenario configuration reference (Markdown), generated from the schema."""
+    from .schema_doc import config_reference
+
+    text = config_reference()
+    if out is None:
+        typer.echo(text, nl=False)
+    else:
+        out.write_text(text)
+        typer.echo(f"wrote {out}")
+
+
+@app.command("write-config")
+def write_config(
+    preset: str = typer.Argument("paper", help="paper | quick"),
+    out: Path = typer.Option(Path("scenario.toml"), "-o", "--out"),
+) -> None:
+    """Write a preset as a TOML file to start a scenario from."""
+    from .config import save_scenario
+
+    save_scenario(_load(None, preset), out)
+    typer.echo(f"wrote {out}")
+
+
 def main() -> None:  # pragma: no cover
     app()
 

@@ -39,7 +39,6 @@ half of the input is zero, the padded half of the output is not needed).
 from __future__ import annotations
 
 import math
-import os
 import time
 import warnings
 from dataclasses import dataclass
@@ -623,11 +622,12 @@ def available_backends() -> tuple[str, ...]:
 
 
 def _default_threads(n_theta: int, n_phi: int, backend: str) -> int:
-    """Measured (benchmarks/bench_workunit.py, 2 cores): a second FFTW thread pays from 256²;
-    scipy.fft's ``workers=2`` was slower than 1 at every size."""
-    if backend == "scipy" or n_theta * n_phi < 256 * 256:
-        return 1
-    return min(2, os.cpu_count() or 1)
+    """One thread: measured on the 2-core machine (benchmarks/bench_workunit.py), a second
+    FFTW thread gains at most 1.3× at 256²–512² when the other core is idle, but the median
+    evaluation went from ~1.5 ms to ~30 ms at 128²–256² when another process held that core;
+    scipy.fft's ``workers=2`` was slower than 1 at every size. Ask for ``threads=2`` where
+    a core is known to be free."""
+    return 1
 
 
 class DeformationOperator:
@@ -639,7 +639,7 @@ class DeformationOperator:
     unsafe to call from several threads at once.
 
     ``backend``: "auto" (pyfftw if installed, else scipy), "pyfftw" or "scipy".
-    ``threads``: FFT threads (None: pyfftw 1 below 256² and 2 from 256²; scipy 1).
+    ``threads``: FFT threads (None: 1, see :func:`_default_threads`).
     ``kernel``: precomputed coefficients of shape (2n_θ − 1, 2n_φ − 1), even in both offsets
     (default: :func:`influence_coefficients` of ``model``; ``model`` is then only a label).
     """
@@ -865,13 +865,17 @@ def deformation_operator(model: HalfSpaceModel | LayeredModel, grid: SphereGrid,
 # The work unit
 # --------------------------------------------------------------------------------------------
 def time_work_unit(n_theta: int, n_phi: int | None = None, *, repeats: int = 50,
-                   warmup: int = 5, backend: str = "auto", threads: int | None = None) -> float:
-    """Seconds per DC-FFT deformation evaluation (the work unit, WU; DESIGN.md §7), median.
+                   warmup: int = 5, backend: str = "auto", threads: int | None = None,
+                   statistic: str = "median") -> float:
+    """Seconds per DC-FFT deformation evaluation (the work unit, WU; DESIGN.md §7).
 
     Builds a half-space operator on an (n_θ × n_φ) grid (spectrum cached, plans made outside
-    the timing), applies it ``warmup`` times, then returns the median of ``repeats`` timed
-    applications to a random pressure field.
+    the timing), applies it ``warmup`` times, then returns the ``statistic`` ("median" or
+    "min"; the minimum is steadier on a shared machine) of ``repeats`` timed applications to a
+    random pressure field.
     """
+    if statistic not in ("median", "min"):
+        raise ValueError(f"statistic = {statistic!r}; allowed: 'median', 'min'")
     n_phi = n_theta if n_phi is None else n_phi
     if int(repeats) < 1:
         raise ValueError(f"repeats = {repeats!r}; must be >= 1")
@@ -887,4 +891,4 @@ def time_work_unit(n_theta: int, n_phi: int | None = None, *, repeats: int = 50,
         t0 = time.perf_counter()
         op(p, out=out)
         times[r] = time.perf_counter() - t0
-    return float(np.median(times))
+    return float(np.median(times) if statistic == "median" else np.min(times))

@@ -49,7 +49,11 @@ class Row:
         return cls(case, quantity, 0.0, val, val, float(bound), bool(ok))
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The row as JSON-ready keys: case, quantity, reference, value, rel_error,
+        tolerance, pass."""
+        d = asdict(self)
+        d["pass"] = d.pop("passed")
+        return d
 
 
 Case = Callable[[], list[Row]]
