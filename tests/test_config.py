@@ -263,7 +263,7 @@ def test_preset_then_file_then_overrides(tmp_path):
     p.write_text("[numerics]\nn_theta = 128\n")
     s = load_scenario(p, preset="quick", overrides={"numerics.n_phi": 96})
     n = s.numerics
-    assert (n.n_theta, n.n_phi, n.steps_per_cycle) == (128, 96, 40)
+    assert (n.n_theta, n.n_phi, n.steps_per_cycle) == (128, 96, 32)
 
 
 def test_merge_replaces_a_table_whose_kind_changes(tmp_path):

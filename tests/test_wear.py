@@ -263,7 +263,7 @@ def test_head_wear_matches_a_direct_per_step_evaluation():
     cup, head, hs, _ = samplers(m, samples.rotation)
     p, h = contact_fields(cup, samples.load)
     law = WearLaw()
-    cw = cycle_wear(law, cup, hs, p, h, samples.omega, samples.dt)
+    cw = cycle_wear(law, cup, hs, p, h, samples.omega, samples.dt, head_sampling="fields")
     ref = np.zeros(head.shape)
     x = head.normals()
     for k in range(n):
@@ -337,7 +337,8 @@ def test_head_wear_under_rotation_about_the_cup_axis_with_a_symmetric_field():
         h = 30e-9 + 60e-9 * (1 - c)  # λ < 3 over the whole loaded cap (no cut-off jump)
         assert np.all(h[p > 0] < 110e-9)
         cw = cycle_wear(law, cup, hs, np.broadcast_to(p, (n, m, m)),
-                        np.broadcast_to(h, (n, m, m)), np.tile(1.5 * Y, (n, 1)), 1.0 / n)
+                        np.broadcast_to(h, (n, m, m)), np.tile(1.5 * Y, (n, 1)), 1.0 / n,
+                        head_sampling="fields")
         assert np.all(cw.head_depth[:, m:] == 0.0)
         errs.append(np.max(np.abs(cw.head_depth[:, :m] - cw.cup_depth)) / cw.cup_depth.max())
     # measured 2.4e-2, 7.2e-3 (and 1.8e-3 at 128²): largest where p → 0 at the cap's edge;
@@ -440,8 +441,10 @@ def test_head_volume_converges_to_the_cup_volume():
     for m in (32, 64):
         cup, head, hs, _ = samplers(m, samples.rotation)
         p, h = contact_fields(cup, samples.load)
-        cw = cycle_wear(WearLaw(), cup, hs, p, h, samples.omega, samples.dt)
-        dry = cycle_wear(ArchardLaw(), cup, hs, p, None, samples.omega, samples.dt)
+        cw = cycle_wear(WearLaw(), cup, hs, p, h, samples.omega, samples.dt,
+                        head_sampling="fields")
+        dry = cycle_wear(ArchardLaw(), cup, hs, p, None, samples.omega, samples.dt,
+                         head_sampling="fields")
         gaps.append(1 - cw.head_volume / cw.cup_volume)
         dry_gaps.append(abs(1 - dry.head_volume / dry.cup_volume))
         assert cw.head_depth.max() < 0.5 * cw.cup_depth.max()
@@ -519,3 +522,20 @@ def test_wear_verification_cases_pass_quickly():
     failed = [r for r in rows if not r.passed]
     assert not failed, failed
     assert elapsed < 5.0
+
+
+def test_rate_sampling_conserves_the_volume_between_cup_and_head():
+    """The default head sampling interpolates the cup's wear-rate field itself (the same
+    physical field, moved with the head): the head's volume equals the cup's up to the
+    interpolation error of an integral, far below the 'fields' method's bias at 32² (21 %)."""
+    samples = sample_gait(ProSimGait(), 20, BETA)
+    gaps = []
+    for m in (32, 64):
+        cup, head, hs, _ = samplers(m, samples.rotation)
+        p, h = contact_fields(cup, samples.load)
+        cw = cycle_wear(WearLaw(), cup, hs, p, h, samples.omega, samples.dt)
+        gaps.append(abs(1 - cw.head_volume / cw.cup_volume))
+    # bilinear interpolation of a field integrates it to O(Δ²); measured below 1 % at 32²
+    assert gaps[0] < 0.02 and gaps[1] < 0.01, gaps
+    with pytest.raises(ValueError, match="head_sampling"):
+        cycle_wear(WearLaw(), cup, hs, p, h, samples.omega, samples.dt, head_sampling="x")

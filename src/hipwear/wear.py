@@ -461,9 +461,12 @@ def _worn(law: Law, p: np.ndarray, lam: np.ndarray | None) -> np.ndarray:
     return worn
 
 
+HEAD_SAMPLING = ("rate", "fields")
+
+
 def cycle_wear(law: Law, cup_grid: SphereGrid, head_sampler: HeadSampler, p: np.ndarray,
                h: np.ndarray | None, omega: np.ndarray, dt: float,
-               cycles_done: float = 0) -> CycleWear:
+               cycles_done: float = 0, head_sampling: str = "rate") -> CycleWear:
     """Cup and head wear of one cycle (Eq. 6–9).
 
     ``p``, ``h`` (n, nθ, nφ): each step's pressure (Pa) and film (m) on the cup mesh (``h``
@@ -472,9 +475,21 @@ def cycle_wear(law: Law, cup_grid: SphereGrid, head_sampler: HeadSampler, p: np.
     ``dt`` (s): the time step. ``head_sampler`` holds the same steps' orientations.
     ``cycles_done`` picks the Archard coefficient (running-in); the lubricated law ignores it.
 
-    Cup: ``Σ_k rate(p_k, |ω_k × R n|, h_k) Δt`` at every cup cell. Head: the same at every head
-    cell with ``p``, ``h`` interpolated at ``Q(t_k) X`` and the speed ``|ω_k × R Q(t_k) X|``.
+    Cup: ``Σ_k rate(p_k, |ω_k × R n|, h_k) Δt`` at every cup cell. Head, at every head cell X:
+
+    * ``head_sampling="rate"`` (default): the cup mesh's wear-rate field of step k interpolated
+      at ``Q(t_k) X``. Both surfaces wear at the same rate at the same contact point (same p,
+      |v| and h), so this is the same physical field moved with the head; bilinear
+      interpolation keeps its integral to second order, so cup and head volumes agree.
+    * ``head_sampling="fields"`` (the paper's wording, Eq. 6 text): ``p`` and ``h``
+      interpolated at ``Q(t_k) X`` and the law applied there with ``|ω_k × R Q(t_k) X|``.
+      Interpolating the inputs of the steep law (λ^−2.24 with its cut-off) biases the head low
+      on coarse meshes: 21 % at 32², 5.6 % at 64², 1.5 % at 128² for a smooth contact, and
+      far more once the wear localises the thin film into a few cells.
     """
+    if head_sampling not in HEAD_SAMPLING:
+        raise ValueError(f"cycle_wear: head_sampling = {head_sampling!r}; allowed: "
+                         f"{', '.join(HEAD_SAMPLING)}")
     if not isinstance(law, WearLaw | ArchardLaw):
         raise ValueError(f"law = {law!r}; expected a WearLaw or an ArchardLaw")
     if not isinstance(head_sampler, HeadSampler):
@@ -512,22 +527,32 @@ def cycle_wear(law: Law, cup_grid: SphereGrid, head_sampler: HeadSampler, p: np.
     area = cup_grid.cell_areas().reshape(-1)
     cup_step_volume = _accumulate(step, depth * area[cell], n)
 
-    # head (Eq. 6 on the head mesh at the interpolated fields)
+    # head (Eq. 6 on the head mesh)
     head = head_sampler.head
     n_head = head.n_theta * head.n_phi
-    ps = head_sampler.sample(p)
-    lam_s = head_sampler.sample(h) / law.roughness if lubricated else None
-    sel = np.nonzero(_worn(law, ps, lam_s))[0]
-    s_step = np.searchsorted(head_sampler.offsets, sel, side="right") - 1
-    s_cell = head_sampler.cells[sel]
-    # |ω × R Q X| = |(Qᵀ ω) × R X|
-    w_head = np.einsum("kji,kj->ki", head_sampler.rotations, w)
-    h_normals = head.normals().reshape(3, -1)
-    rate = _rates(law, ps[sel], lam_s[sel] if lubricated else None,
-                  _speeds(w_head[s_step], h_normals[:, s_cell].T, radius), cycles_done)
-    depth = rate * dt
-    head_depth = _accumulate(s_cell, depth, n_head)
     h_area = head.cell_areas().reshape(-1)
+    if head_sampling == "rate":
+        rate_field = np.zeros((n, n_cup))
+        rate_field[step, cell] = rate
+        rs = head_sampler.sample(rate_field.reshape(n, *cup_grid.shape))
+        s_step = np.searchsorted(head_sampler.offsets, np.arange(len(rs)), side="right") - 1
+        sel = np.nonzero(rs > 0)[0]
+        s_step = s_step[sel]
+        s_cell = head_sampler.cells[sel]
+        depth = rs[sel] * dt
+    else:
+        ps = head_sampler.sample(p)
+        lam_s = head_sampler.sample(h) / law.roughness if lubricated else None
+        sel = np.nonzero(_worn(law, ps, lam_s))[0]
+        s_step = np.searchsorted(head_sampler.offsets, sel, side="right") - 1
+        s_cell = head_sampler.cells[sel]
+        # |ω × R Q X| = |(Qᵀ ω) × R X|
+        w_head = np.einsum("kji,kj->ki", head_sampler.rotations, w)
+        h_normals = head.normals().reshape(3, -1)
+        rate_h = _rates(law, ps[sel], lam_s[sel] if lubricated else None,
+                        _speeds(w_head[s_step], h_normals[:, s_cell].T, radius), cycles_done)
+        depth = rate_h * dt
+    head_depth = _accumulate(s_cell, depth, n_head)
     head_step_volume = _accumulate(s_step, depth * h_area[s_cell], n)
     return CycleWear(cup_depth.reshape(cup_grid.shape), head_depth.reshape(head.shape),
                      cup_step_volume, head_step_volume)

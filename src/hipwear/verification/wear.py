@@ -181,25 +181,33 @@ def _contact_fields(cup, load):
 @register("wear: head volume = cup volume (ProSim)")
 def case_volume_balance() -> list[Row]:
     """Both surfaces wear the same rate over the same contact for the same time, so in the
-    continuum the head's volume equals the cup's. Discretely the head interpolates p and h
-    before the (convex, cut-off) law: the deficit falls at second order."""
+    continuum the head's volume equals the cup's. With the paper's head sampling (p and h
+    interpolated before the convex, cut-off law) the deficit falls at second order; with the
+    default (the wear-rate field interpolated) it is the small error of an integral."""
     case = "wear: head volume = cup volume (ProSim)"
     samples = sample_gait(ProSimGait(), 20, BETA)
     gaps = {}
     for m in (32, 64, 128):
         cup, head, hs = _samplers(m, samples.rotation)
         p, h = _contact_fields(cup, samples.load)
-        cw = cycle_wear(WearLaw(), cup, hs, p, h, samples.omega, samples.dt)
+        cw = cycle_wear(WearLaw(), cup, hs, p, h, samples.omega, samples.dt,
+                        head_sampling="fields")
         gaps[m] = abs(cw.head_volume / cw.cup_volume - 1.0)
+        if m == 32:
+            cr = cycle_wear(WearLaw(), cup, hs, p, h, samples.omega, samples.dt)
+            # rate sampling: measured 0.3 % at 32²
+            rows_rate = [Row.compare(case, "rate sampling at 32²: head / cup volume", 1.0,
+                                     cr.head_volume / cr.cup_volume, 0.02)]
         if m == 64:
-            dry = cycle_wear(ArchardLaw(), cup, hs, p, None, samples.omega, samples.dt)
+            dry = cycle_wear(ArchardLaw(), cup, hs, p, None, samples.omega, samples.dt,
+                             head_sampling="fields")
             # p alone is smooth but for the √ edge: much smaller deficit
-            rows = [Row.compare(case, "dry Archard at 64²: head / cup volume", 1.0,
-                                dry.head_volume / dry.cup_volume, 2e-3)]
+            rows = rows_rate + [Row.compare(case, "dry Archard at 64²: head / cup volume", 1.0,
+                                            dry.head_volume / dry.cup_volume, 2e-3)]
     # measured deficits 0.21, 0.056, 0.015 (orders 1.9): 0.05 bounds the 128² value
-    rows.append(Row.compare(case, "lubricated at 128²: head / cup volume", 1.0,
+    rows.append(Row.compare(case, "field sampling at 128²: head / cup volume", 1.0,
                             1.0 - gaps[128], 0.05))
-    rows.append(Row.compare(case, "lubricated: observed order of the deficit 64² → 128²", 2.0,
+    rows.append(Row.compare(case, "field sampling: observed order of the deficit 64² → 128²", 2.0,
                             math.log2(gaps[64] / gaps[128]), 0.25))
     return rows
 
