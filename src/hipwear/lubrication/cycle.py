@@ -123,7 +123,8 @@ def run_cycle(
     if previous is None:
         # start-up: the steady solution at t_0 (no squeeze term), then the first step from it
         steady = solver.solve_cold(
-            StepInput(load=load[0], omega=omega[0], h_static=_static_at(h_static, 0)), *cold
+            StepInput(load=load[0], omega=omega[0], h_static=_static_at(h_static, 0)), *cold,
+            startup=True,
         )
         h_prev = steady.h
         guess: StepSolution | None = steady

@@ -120,6 +120,19 @@ class StepSolution:
     extra: dict = field(default_factory=dict)
 
 
+def _cycling(history: list[float], period_max: int = 4, repeats: int = 4) -> bool:
+    """True when the last residuals repeat with a short period (active-set cycling)."""
+    for per in range(1, period_max + 1):
+        n = per * repeats
+        if len(history) < n + 1:
+            continue
+        tail = np.array(history[-n:])
+        ref = np.tile(tail[-per:], repeats)
+        if np.allclose(tail, ref, rtol=1e-6) and tail.min() > 0:
+            return True
+    return False
+
+
 class _Preconditioner:
     """LU of the sparse approximate Jacobian, bordered with the three load rows."""
 
@@ -323,6 +336,8 @@ class EHLSolver:
                 break
             if it >= st.max_iterations:
                 break
+            if it >= 24 and _cycling(history):
+                break  # the active set cycles: stop early, the caller may try another start
             it += 1
             # active branches
             phi = ev["phi"].ravel()
@@ -464,8 +479,11 @@ class EHLSolver:
         return p, gap * direction
 
     def solve_cold(self, inp: StepInput, composite_modulus: float, clearance: float,
-                   dry: bool = False) -> StepSolution:
+                   dry: bool = False, startup: bool = False) -> StepSolution:
         """Solve without a previous solution.
+
+        With ``startup=True`` (the start of a transient cycle) the converged last step of the
+        pseudo-transient continuation is returned when the steady solve itself fails.
 
         Dry: from the Hertz guess. Lubricated: from the Hertz pressure with the centre film of
         the Hamrock–Dowson estimate (never from the dry solution: the boundary-film model also
@@ -488,7 +506,44 @@ class EHLSolver:
                     w / (composite_modulus * r_x**2)) ** -0.22
         h_est = max(h_est, 2.0 * self.settings.boundary_film)
         p, e = self.initial_guess(inp, composite_modulus, clearance, centre_film=h_est)
-        return self.solve(inp, p, e, reuse_preconditioner=False)
+        try:
+            return self.solve(inp, p, e, reuse_preconditioner=False)
+        except ConvergenceError as first:
+            # a non-spherical or worn cup can make the Hertz guess poor: start instead from
+            # the dry contact of the actual surfaces, lifted by the estimated film
+            try:
+                dry = self.solve(inp, p, e, dry=True, reuse_preconditioner=False)
+                direction = np.asarray(inp.load, float) / w
+                return self.solve(inp, dry.p, dry.e - h_est * direction,
+                                  reuse_preconditioner=False)
+            except ConvergenceError as second:
+                errors = (first, second)
+        # pseudo-transient continuation: the squeeze term of a backward-Euler step adds
+        # 12 A/Δt to the diagonal of the Reynolds rows and stops the active set from cycling;
+        # march in pseudo time from the guess with growing steps, then solve the steady state
+        try:
+            sol = None
+            pc, ec = p, e
+            h_prev = self.film(inp, pc, ec)[0]
+            for dt in (1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0):
+                step = StepInput(inp.load, inp.omega, inp.h_static, h_prev, dt) \
+                    if not np.isfinite(inp.dt) else StepInput(
+                        inp.load, inp.omega, inp.h_static, h_prev, min(dt, inp.dt))
+                sol = self.solve(step, pc, ec, reuse_preconditioner=False)
+                pc, ec, h_prev = sol.p, sol.e, sol.h
+            try:
+                return self.solve(inp, pc, ec, reuse_preconditioner=False)
+            except ConvergenceError:
+                if startup and sol is not None:
+                    # a start for a transient march needs a converged nearby state, not the
+                    # steady one: the 1 s pseudo-time step (load and motion of this instant)
+                    return sol
+                raise
+        except ConvergenceError as third:
+            raise ConvergenceError(
+                "cold start failed from the Hertz guess, from the lifted dry contact and by "
+                "pseudo-transient continuation",
+                [h for err in (*errors, third) for h in err.history], third.inputs) from third
 
     def _build_preconditioner(self, a_mat, coupled, s_l, s_h, rey, cav, con, b_mat):
         # Only rows whose film derivative matters (elastically coupled Reynolds rows) and the

@@ -1,0 +1,97 @@
+"""Cost of the coupled EHL step and of a ProSim cycle, in DC-FFT work units (DESIGN §7).
+
+    python benchmarks/bench_ehl.py [--sizes 64,128] [--steps 100] [--json FILE]
+
+For each mesh size: the work unit (one DC-FFT deformation evaluation, measured here, in this
+run), a cold steady solve at the first load peak, a warm-started step (the same instant after a
+1 nm change of the surfaces, as after a wear update), and a periodic ProSim cycle of the paper's
+joint (layered cup, Cross fluid) from a cold start and again warm-started from itself after a
+1 nm surface change. Times are printed in seconds and in work units; targets: a warm-started
+step ≤ 50 WU on average, a cycle at 256² ≤ 5× one at 128².
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from hipwear.config import override_scenario, preset  # noqa: E402
+from hipwear.elasticity import time_work_unit  # noqa: E402
+from hipwear.lubrication.cycle import run_periodic_cycle  # noqa: E402
+from hipwear.lubrication.ehl import StepInput  # noqa: E402
+from hipwear.model import build_model, cycle_settings  # noqa: E402
+from hipwear.results import load_peaks  # noqa: E402
+
+
+def bench(n: int, steps: int) -> dict:
+    sc = override_scenario(preset("paper"), {"numerics.n_theta": n, "numerics.n_phi": n,
+                                             "numerics.steps_per_cycle": steps})
+    wu = time_work_unit(n, n, repeats=30)
+    m = build_model(sc)
+    s = m.samples
+    k = load_peaks(s.load)[0]
+    inp = StepInput(load=s.load[k], omega=s.omega[k], h_static=m.h_static())
+    t0 = time.perf_counter()
+    cold = m.solver.solve_cold(inp, *m.cold)
+    t_cold = time.perf_counter() - t0
+    warm_inp = StepInput(load=s.load[k], omega=s.omega[k], h_static=m.h_static() + 1e-9)
+    t0 = time.perf_counter()
+    warm = m.solver.solve(warm_inp, cold.p, cold.e)
+    t_warm = time.perf_counter() - t0
+    cs = cycle_settings(sc)
+    t0 = time.perf_counter()
+    cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static(), m.cold,
+                             settings=cs)
+    t_cycle = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cyc2 = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static() + 1e-9, m.cold,
+                              previous=cyc, settings=cs)
+    t_cycle2 = time.perf_counter() - t0
+    per_step = float(np.mean(cyc2.seconds))
+    return {
+        "n": n, "steps": steps, "work_unit_s": wu,
+        "cold_step_s": t_cold, "cold_step_wu": t_cold / wu, "cold_newton": cold.iterations,
+        "warm_step_s": t_warm, "warm_step_wu": t_warm / wu, "warm_newton": warm.iterations,
+        "cycle_cold_s": t_cycle, "cycle_cold_cycles": cyc.cycles,
+        "cycle_warm_s": t_cycle2, "cycle_warm_cycles": cyc2.cycles,
+        "warm_cycle_mean_step_s": per_step, "warm_cycle_mean_step_wu": per_step / wu,
+        "warm_cycle_matvecs_per_step": float(np.mean(cyc2.matvecs)),
+        "h_min_min_nm": float(cyc.h_min.min() * 1e9),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", default="64,128")
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    rows = []
+    print(f"{'n':>5} {'WU ms':>7} {'cold step':>16} {'warm step':>16} {'cycle cold':>16} "
+          f"{'cycle warm':>16} {'warm-cycle step':>16}")
+    for n in (int(x) for x in a.sizes.split(",")):
+        r = bench(n, a.steps)
+        rows.append(r)
+        print(f"{n:>5} {r['work_unit_s'] * 1e3:7.3f} "
+              f"{r['cold_step_s']:7.2f}s {r['cold_step_wu']:6.0f}WU "
+              f"{r['warm_step_s']:7.3f}s {r['warm_step_wu']:6.0f}WU "
+              f"{r['cycle_cold_s']:7.1f}s ({r['cycle_cold_cycles']}c) "
+              f"{r['cycle_warm_s']:7.1f}s ({r['cycle_warm_cycles']}c) "
+              f"{r['warm_cycle_mean_step_wu']:8.0f}WU", flush=True)
+    if len(rows) > 1:
+        for a_, b_ in zip(rows, rows[1:]):
+            print(f"warm cycle {b_['n']}² / {a_['n']}²: "
+                  f"{b_['cycle_warm_s'] / a_['cycle_warm_s']:.2f}×")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
