@@ -32,7 +32,7 @@ import numpy as np
 
 from . import wear as wear_mod
 from .lubrication.cycle import CycleResult, run_periodic_cycle
-from .lubrication.ehl import StepInput
+from .lubrication.ehl import ConvergenceError, StepInput
 from .model import Model, cycle_settings
 from .results import load_peaks, ml_section
 
@@ -149,10 +149,17 @@ class Simulation:
         for k in range(s.n_steps):
             inp = StepInput(load=np.asarray(s.load[k], float), omega=np.zeros(3),
                             h_static=h_static[k])
-            if guess is None:
+            sol = None
+            if guess is not None:
+                # warm start with the pressure scaled to this step's load
+                scale = float(np.linalg.norm(s.load[k]) / max(np.linalg.norm(s.load[k - 1]),
+                                                                1e-300))
+                try:
+                    sol = m.solver.solve(inp, guess.p * scale, guess.e, dry=True)
+                except ConvergenceError:
+                    sol = None
+            if sol is None:
                 sol = m.solver.solve_cold(inp, *m.cold, dry=True)
-            else:
-                sol = m.solver.solve(inp, guess.p, guess.e, dry=True)
             sols.append(sol)
             guess = sol
         p = np.stack([x.p for x in sols])

@@ -327,6 +327,8 @@ class EHLSolver:
 
         it = 0
         converged = False
+        m_best = math.inf
+        watchdog = 3
         while True:
             res_p = float(np.abs(ev["phi"]).max()) / p_ref
             res_w = float(np.linalg.norm(ev["load"])) / w_norm
@@ -401,7 +403,10 @@ class EHLSolver:
             dp = x[:n].reshape(shape)
             de = x[n:]
             # damped update with a backtracking line search on the merit function
+            # (non-monotone: a full step that raises the merit is still taken a few times in
+            # a row — the active set of a contact problem often needs it — watchdog style)
             m0 = merit(ev)
+            m_best = min(m_best, m0)
             lam = 1.0
             for _ in range(8):
                 p_new = np.maximum(p + lam * dp, 0.0)
@@ -410,9 +415,15 @@ class EHLSolver:
                 if dry:
                     ev_new["a"][:] = np.inf
                     ev_new["phi"] = np.minimum(p_new, ev_new["c"])
-                if merit(ev_new) < (1 - 1e-4 * lam) * m0 or lam < 0.05:
+                m_new = merit(ev_new)
+                if m_new < (1 - 1e-4 * lam) * m0 or lam < 0.05:
+                    break
+                if lam == 1.0 and watchdog > 0 and m_new < 10.0 * m_best:
+                    watchdog -= 1
                     break
                 lam *= 0.5
+            if m_new < m_best:
+                watchdog = 3
             p, e = p_new, e_new
             p_ref = max(p_ref, float(p.max()))
             # refresh the Jacobian (and the scales) at the new iterate
