@@ -280,6 +280,165 @@ def study(
                f"steady-state rate; report: {path}")
 
 
+def _sweep_progress(total: int, label: str):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    prog = Progress(TextColumn(f"[bold]{label}"), BarColumn(),
+                    TextColumn("{task.completed}/{task.total} finished"),
+                    TextColumn("{task.fields[counts]}"), TimeElapsedColumn(), transient=False)
+    task = prog.add_task(label, total=total, counts="")
+    return prog, task
+
+
+@app.command()
+def sweep(
+    spec: Path = typer.Argument(..., help="Sweep specification TOML (e.g. "
+                                "examples/sweep_quick.toml)."),
+    out: Path = typer.Option(Path("sweep"), "-o", "--out",
+                             help="Sweep directory (cases/, sweep.nc, summary.csv)."),
+    workers: int = typer.Option(2, "--workers", "-w", min=1,
+                                help="Worker processes of the local cluster (one thread each)."),
+    scheduler: str | None = typer.Option(None, "--scheduler",
+                                         help="Address of a running Dask scheduler (e.g. "
+                                         "tcp://host:8786) instead of a local cluster."),
+    retry_failed: bool = typer.Option(True, "--retry-failed/--keep-failed",
+                                      help="Run cases that failed before again, or keep "
+                                      "their error."),
+    figures: bool | None = typer.Option(None, "--figures/--no-figures",
+                                        help="Per-case figures (default: the spec's "
+                                        "sweep.figures)."),
+    dry_run: bool = typer.Option(False, "--dry-run",
+                                 help="Validate the spec and list the cases; run nothing."),
+) -> None:
+    """Run every case of a sweep on Dask (a LocalCluster here, or --scheduler ADDRESS).
+
+    Gathers one NetCDF dataset whose dimensions are the swept parameters (sweep.nc) and a CSV
+    summary (one row per case); each case runs in DIR/cases/<hash12>/. Re-running the same
+    spec skips finished cases. Exit status 1 when a case failed or was invalid."""
+    from .config import ConfigError
+    from .sweep import load_sweep_spec, run_sweep
+
+    try:
+        sp = load_sweep_spec(spec)
+    except ConfigError as exc:
+        _fail(str(exc))
+    cases = sp.cases()
+    bad = [c for c in cases if not c.valid]
+    shape = " x ".join(str(n) for n in sp.shape)
+    typer.echo(f"sweep {sp.name!r}: {len(cases)} cases ({sp.mode} {shape} of "
+               f"{', '.join(sp.parameters)}), {len(bad)} invalid")
+    for c in bad:
+        vals = ", ".join(f"{k} = {v!r}" for k, v in c.values.items())
+        typer.echo(f"  invalid case {c.index} ({vals}): {c.error}", err=True)
+    if dry_run:
+        for c in cases:
+            vals = ", ".join(f"{k} = {v!r}" for k, v in c.values.items())
+            typer.echo(f"  case {c.index}: {c.key or 'invalid'}  {vals}")
+        return
+    prog, task = _sweep_progress(len(cases), "cases")
+
+    def show(p) -> None:
+        prog.update(task, completed=p.finished,
+                    counts=f"{p.done} ok ({p.reused} reused), {p.running} running, "
+                           f"{p.failed} failed, {p.invalid} invalid")
+
+    try:
+        with prog:
+            res = run_sweep(sp, out, workers=workers, scheduler=scheduler,
+                            retry_failed=retry_failed, figures=figures, progress=show)
+    except ConnectionError as exc:
+        _fail(str(exc))
+    except KeyboardInterrupt:
+        _fail(f"interrupted; finished cases are kept in {out / 'cases'}: run the same command "
+              "again to continue", 130)
+    for c, r in zip(res.cases, res.records):
+        if r["status"] == "failed":
+            typer.echo(f"  case {c.index} ({r['hash'][:12]}) failed: {r['error_type']}: "
+                       f"{r['error'].splitlines()[0] if r['error'] else ''}", err=True)
+    n_ok, n_fail, n_inv = res.count("ok"), res.count("failed"), res.count("invalid")
+    typer.echo(f"{n_ok} ok ({res.reused} reused, {res.ran} run), {n_fail} failed, "
+               f"{n_inv} invalid; wrote {res.files['dataset']} and {res.files['summary']}")
+    if n_fail or n_inv:
+        raise typer.Exit(1)
+
+
+@app.command()
+def optimize(
+    spec: Path = typer.Argument(..., help="Optimisation specification TOML (e.g. "
+                                "examples/optimize_quick.toml)."),
+    out: Path = typer.Option(Path("optimize"), "-o", "--out",
+                             help="Output directory (study, cases/, best design, figures)."),
+    trials: int | None = typer.Option(None, "--trials", "-n", min=1,
+                                      help="Total trials of the study (default: the spec's "
+                                      "optimize.trials)."),
+    in_flight: int | None = typer.Option(None, "--in-flight", min=1,
+                                         help="Trials evaluated at once (default: the spec's "
+                                         "optimize.in_flight)."),
+    workers: int = typer.Option(2, "--workers", "-w", min=1,
+                                help="Worker processes of the local cluster (one thread each)."),
+    scheduler: str | None = typer.Option(None, "--scheduler",
+                                         help="Address of a running Dask scheduler instead of "
+                                         "a local cluster."),
+    storage: str | None = typer.Option(None, "--storage",
+                                       help="Optuna storage, any SQLAlchemy URL (default "
+                                       "sqlite:///DIR/optuna.db)."),
+    study_name: str | None = typer.Option(None, "--study-name",
+                                          help="Study name (default: the spec's "
+                                          "optimize.name)."),
+) -> None:
+    """Search the design space of a spec (cup shape family and parameters, any scenario field)
+    for the least wear with Optuna, trials evaluated on Dask. A stopped study resumes.
+
+    Writes best_scenario.toml, best.json, trials.csv, importances.json, fig_history.png and
+    fig_importances.png."""
+    import optuna
+
+    from .config import ConfigError
+    from .optimize import load_optimize_spec, run_optimization
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        sp = load_optimize_spec(spec)
+    except ConfigError as exc:
+        _fail(str(exc))
+    target = trials or sp.trials
+    prog, task = _sweep_progress(target, "trials")
+
+    def show(p) -> None:
+        best = "" if p.best_value is None else f", best {p.best_value:.6g}"
+        prog.update(task, completed=min(p.finished, target),
+                    counts=f"{p.complete} complete, {p.running} running, {p.failed} failed{best}")
+
+    try:
+        with prog:
+            res = run_optimization(sp, out, storage=storage, study_name=study_name,
+                                   trials=trials, in_flight=in_flight, workers=workers,
+                                   scheduler=scheduler, progress=show)
+    except (ConfigError, ConnectionError) as exc:
+        _fail(str(exc))
+    except KeyboardInterrupt:
+        _fail("interrupted; the study is stored: run the same command again to continue", 130)
+    except ImportError as exc:
+        _fail(f"the storage needs a database driver that is not installed: {exc}")
+    typer.echo(f"study {res.study.study_name!r} in {res.storage}: {len(res.study.trials)} "
+               f"trials ({res.new_trials} new)")
+    if res.best is None:
+        typer.echo("no completed trial yet", err=True)
+        raise typer.Exit(1)
+    b = res.best
+    params = ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v!r}"
+                       for k, v in b["params"].items())
+    typer.echo(f"best: trial {b['trial']}, {b['objective']} = {b['value']:.6g} ({params})")
+    if res.importances:
+        imp = ", ".join(f"{k} {v:.2f}" for k, v in res.importances.items())
+        typer.echo(f"importances: {imp}")
+    else:
+        typer.echo(f"importances: none ({res.importance_note})")
+    typer.echo(f"wrote {res.files['best_scenario']}, {res.files['best']}, "
+               f"{res.files['trials']}, {res.files['fig_history']}, "
+               f"{res.files['fig_importances']}")
+
+
 @app.command("config-reference")
 def config_reference_cmd(
     out: Optional[Path] = typer.Option(None, "-o", "--out", help="Write to this file."),

@@ -159,12 +159,27 @@ class Simulation:
                 except ConvergenceError:
                     sol = None
             if sol is None:
-                sol = m.solver.solve_cold(inp, *m.cold, dry=True)
+                sol = self._dry_continuation(inp, h_static[k])
             sols.append(sol)
             guess = sol
         p = np.stack([x.p for x in sols])
         e = np.stack([x.e for x in sols])
         return _DryCycle(p, e, np.array([x.load_residual for x in sols])), p, None
+
+    def _dry_continuation(self, inp: StepInput, h_k: np.ndarray):
+        """A dry step from the Hertz guess; when the active set cycles on a worn surface,
+        continue from the unworn surface, blending the wear in over a few solves."""
+        m = self.model
+        try:
+            return m.solver.solve_cold(inp, *m.cold, dry=True)
+        except ConvergenceError:
+            pass
+        base = m.h_static()
+        sol = m.solver.solve_cold(replace(inp, h_static=base), *m.cold, dry=True)
+        for f in (0.25, 0.5, 0.75, 1.0):
+            sol = m.solver.solve(replace(inp, h_static=base + f * (h_k - base)), sol.p, sol.e,
+                                 dry=True)
+        return sol
 
     def step(self, state: SimulationState) -> SimulationState:
         """Run update ``state.updates_done`` and return the new state."""

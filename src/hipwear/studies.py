@@ -26,6 +26,7 @@ import numpy as np
 
 from .config import Scenario, save_scenario, scenario_hash, scenario_from_dict
 from .fitting import GaussianFit, fit_gaussian
+from .lubrication.ehl import ConvergenceError
 
 __all__ = ["RunOutcome", "run_metrics", "execute_run", "preworn_study", "PAPER_VALUES"]
 
@@ -196,10 +197,15 @@ def preworn_study(base: Scenario, out: Path, runner: Callable[[Scenario, Path], 
         log(f"   + the configured cup shape: {base_shape.kind}")
         runs.append(execute_run(_with_shape(base, base_shape.model_dump(), base_shape.kind),
                                 out / base_shape.kind, base_shape.kind, runner))
+    failures = {}
     if with_dry:
         log("3/3 dry-contact Archard baseline (spherical)")
-        runs.append(execute_run(_with_mode(spherical, "dry", "dry Archard"), out / "dry",
-                                "dry Archard", runner))
+        try:
+            runs.append(execute_run(_with_mode(spherical, "dry", "dry Archard"), out / "dry",
+                                    "dry Archard", runner))
+        except ConvergenceError as exc:  # the baseline is a contrast: report, do not abort
+            failures["dry Archard"] = str(exc)
+            log(f"   the dry baseline failed and is left out: {str(exc)[:300]}")
     m_s, m_p = sph.metrics, pre.metrics
     summary = {
         "units": "SI (m, m^3, m^3 per cycle, s); angles in degrees where the key says _deg",
@@ -216,6 +222,7 @@ def preworn_study(base: Scenario, out: Path, runner: Callable[[Scenario, Path], 
         "preworn_loses_running_in": bool(
             m_p["running_in_rate"] <= 1.25 * m_p["steady_rate"]),
         "paper": PAPER_VALUES,
+        "failed_runs": failures,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
     return {"summary": summary, "runs": runs, "fit": fit, "worn": worn, "model": model}

@@ -54,6 +54,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import csv
+import functools
 import io
 import itertools
 import json
@@ -79,10 +80,10 @@ from .config import (
     dump_scenario,
     load_scenario,
     override_scenario,
-    preset as preset_scenario,
     scenario_from_dict,
     scenario_hash,
 )
+from .config import preset as preset_scenario
 
 __all__ = [
     "WORKER_ENV",
@@ -166,8 +167,9 @@ class Case:
     def valid(self) -> bool:
         return self.scenario is not None
 
-    @property
+    @functools.cached_property
     def hash(self) -> str | None:
+        """The scenario hash (SHA-256 hex), ``None`` for an invalid case."""
         return scenario_hash(self.scenario) if self.scenario is not None else None
 
     @property
