@@ -248,6 +248,9 @@ class EHLSolver:
 
     # --- the NCP residual ------------------------------------------------------------------
     def _evaluate(self, inp, p, e, ut, up, speed, scales):
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(e))):
+            raise ConvergenceError("the Newton iterate became non-finite", [],
+                                   dict(load=np.asarray(inp.load), dt=float(inp.dt)))
         h, d = self.film(inp, p, e)
         eps, deps, eta = self._eps(h, speed)
         lres = reynolds.residual(self.geom, p, h, eps, ut, up, inp.h_old, inp.dt,
