@@ -13,15 +13,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import elasticity, gait as gait_mod, geometry, rheology
-from .config import (
-    AlparabolaShape as CfgAlparabola,
-    ConchoidShape as CfgConchoid,
-    EllipsoidShape as CfgEllipsoid,
-    GaussianShape as CfgGaussian,
-    MeasuredShape as CfgMeasured,
-    Scenario,
-)
+from . import elasticity, geometry, rheology
+from . import gait as gait_mod
+from .config import AlparabolaShape as CfgAlparabola
+from .config import ConchoidShape as CfgConchoid
+from .config import EllipsoidShape as CfgEllipsoid
+from .config import GaussianShape as CfgGaussian
+from .config import MeasuredShape as CfgMeasured
+from .config import Scenario
 from .grid import SphereGrid, cup_grid, head_grid
 from .lubrication.cycle import CycleSettings
 from .lubrication.ehl import EHLSolver, SolverSettings

@@ -225,7 +225,7 @@ def plot_wear_maps(ds, path: str | Path, section_phi_deg: float = 135.0,
                                   (axes[1][1], head, thh, jh, "head")):
         for i in pick:
             ax.plot(t, field[i][:, j], label=f"{cycles[i]:.2f} Mc")
-        ax.set_xlabel("θ (degree) on φ = %.0f°" % section_phi_deg)
+        ax.set_xlabel(f"θ (degree) on φ = {section_phi_deg:.0f}°")
         ax.set_ylabel(f"{name} linear wear (µm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)

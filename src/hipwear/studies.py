@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Scenario, save_scenario, scenario_hash, scenario_from_dict
+from .config import Scenario, save_scenario, scenario_from_dict, scenario_hash
 from .fitting import GaussianFit, fit_gaussian
 from .lubrication.ehl import ConvergenceError
 
@@ -142,8 +142,9 @@ def execute_run(scenario: Scenario, directory: Path, label: str,
 
 
 def _with_shape(scenario: Scenario, shape: dict, name: str) -> Scenario:
-    from .config import dump_scenario
     import tomllib
+
+    from .config import dump_scenario
 
     data = tomllib.loads(dump_scenario(scenario))
     data["bearing"]["cup_shape"] = shape
@@ -152,8 +153,9 @@ def _with_shape(scenario: Scenario, shape: dict, name: str) -> Scenario:
 
 
 def _with_mode(scenario: Scenario, mode: str, name: str) -> Scenario:
-    from .config import dump_scenario
     import tomllib
+
+    from .config import dump_scenario
 
     data = tomllib.loads(dump_scenario(scenario))
     data["wear"]["mode"] = mode

@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -360,7 +360,8 @@ class EHLSolver:
             nrm = self.normals_flat  # (3, n)
 
             # exact Jacobian-vector product
-            def matvec(x, a_mat=a_mat, b_mat=b_mat, s_l=s_l, rey=rey, cav=cav, con=con):
+            def matvec(x, a_mat=a_mat, b_mat=b_mat, s_l=s_l, rey=rey, cav=cav, nrm=nrm,
+                       s_h=s_h):
                 nonlocal matvecs
                 matvecs += 1
                 dp = x[:n]
@@ -382,7 +383,7 @@ class EHLSolver:
             m_op = spla.LinearOperator((n + 3, n + 3), matvec=precond.solve, dtype=float)
             count = [0]
 
-            def cb(_):
+            def cb(_, count=count):
                 count[0] += 1
 
             x, info = spla.gmres(

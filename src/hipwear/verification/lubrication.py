@@ -68,7 +68,8 @@ def case_squeeze_film() -> list[Row]:
                               1.5 / n**2))
     order = float(np.log(errs[-2] / errs[-1]) / np.log(2.0))
     # second-order finite volumes: the observed order must be close to 2
-    rows.append(Row.compare("squeeze film", "observed order of accuracy (pressure)", 2.0, order, 0.15))
+    rows.append(Row.compare("squeeze film", "observed order of accuracy (pressure)", 2.0, order,
+                            0.15))
     return rows
 
 
@@ -252,8 +253,8 @@ def case_hamrock_dowson() -> list[Row]:
 def prosim_cycle_invariants(n: int = 32, steps: int = 20):
     """A periodic ProSim cycle of the paper's joint (layered cup, Cross fluid) on a coarse grid."""
     from ..config import preset
-    from ..model import build_model, cycle_settings
     from ..lubrication.cycle import run_periodic_cycle
+    from ..model import build_model, cycle_settings
 
     sc = preset("quick")
     sc = sc.model_copy(update={"numerics": sc.numerics.model_copy(
