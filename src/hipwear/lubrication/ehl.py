@@ -84,6 +84,8 @@ class SolverSettings:
     # 1: first-order upwind (default). 2: minmod-limited second-order upwind; experimental: on
     # coarse grids it can settle on the boundary-film branch (h = h_b over the whole contact)
     couette_scheme: int = 1
+    # refactorise the stored preconditioner when GMRES needed more than this many iterations
+    refresh_after: int = 12
 
 
 @dataclass(frozen=True, eq=False)
@@ -391,7 +393,7 @@ class EHLSolver:
                 callback=cb, callback_type="pr_norm",
             )
             lin_its += count[0]
-            if info != 0 or count[0] > 30:
+            if info != 0 or count[0] > st.refresh_after:
                 # the stored factorisation no longer fits: refresh it now (and retry if failing)
                 precond = self._build_preconditioner(a_mat, bk, s_l, s_h, rey, cav, con, b_mat)
                 self._precond = precond
