@@ -146,3 +146,18 @@ def test_results_depend_on_kw_times_cycles_only():
     # ×2 and ÷2 are exact in binary: the surfaces agree to round-off
     assert np.allclose(sa.w_cup, sb.w_cup, rtol=1e-12, atol=1e-22)
     assert np.allclose(sa.w_head, sb.w_head, rtol=1e-12, atol=1e-22)
+
+
+def test_convergence_study_reports_changes_to_the_finer_value(tmp_path):
+    from hipwear.runs import run_in_directory
+    from hipwear.studies import convergence_study
+
+    base = _scenario({"numerics": {"total_cycles": 500_000}})
+    rows = convergence_study(base, tmp_path, lambda sc, d: run_in_directory(sc, d,
+                             progress=False), update_cycles=(250_000, 125_000), log=lambda s: None)
+    assert [r["value"] for r in rows] == [250_000, 125_000]
+    coarse, fine = rows
+    assert fine["change_to_finer"] is None
+    expect = abs(coarse["total_volume"] - fine["total_volume"]) / fine["total_volume"]
+    assert coarse["change_to_finer"] == pytest.approx(expect)
+    assert (tmp_path / "convergence.csv").read_text().count("\n") == 3

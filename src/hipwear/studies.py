@@ -28,7 +28,8 @@ from .config import Scenario, save_scenario, scenario_from_dict, scenario_hash
 from .fitting import GaussianFit, fit_gaussian
 from .lubrication.ehl import ConvergenceError
 
-__all__ = ["RunOutcome", "run_metrics", "execute_run", "preworn_study", "PAPER_VALUES"]
+__all__ = ["RunOutcome", "run_metrics", "execute_run", "preworn_study", "convergence_study",
+           "PAPER_VALUES"]
 
 #: What the reference paper reports (DESIGN §4), SI units; rates in m³ per cycle.
 PAPER_VALUES = {
@@ -228,3 +229,48 @@ def preworn_study(base: Scenario, out: Path, runner: Callable[[Scenario, Path], 
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
     return {"summary": summary, "runs": runs, "fit": fit, "worn": worn, "model": model}
+
+
+def convergence_study(base: Scenario, out: Path, runner: Callable[[Scenario, Path], None],
+                      grids=(), steps=(), update_cycles=(),
+                      log: Callable[[str], None] = print) -> list[dict]:
+    """Vary one numerical parameter at a time from ``base`` (mesh nodes per direction, steps
+    per cycle, cycles per update) and report the total wear volume at the total cycles of
+    each run, with the relative change to the next finer value (issue 4, item 7).
+
+    Returns rows ``{parameter, value, total_volume, cup_volume, head_volume,
+    change_to_finer}``; also written to ``convergence.json`` and ``convergence.csv``."""
+    from .config import override_scenario
+
+    out.mkdir(parents=True, exist_ok=True)
+    plan = [("grid", int(v), {"numerics.n_theta": int(v), "numerics.n_phi": int(v)})
+            for v in grids]
+    plan += [("steps_per_cycle", int(v), {"numerics.steps_per_cycle": int(v)}) for v in steps]
+    plan += [("cycles_per_update", int(v), {"numerics.cycles_per_update": int(v)})
+             for v in update_cycles]
+    rows = []
+    for name, value, over in plan:
+        sc = override_scenario(base, over)
+        log(f"{name} = {value}")
+        res = execute_run(sc, out / f"{name}_{value}", f"{name}={value}", runner)
+        m = res.metrics
+        rows.append({"parameter": name, "value": value, "total_volume": m["total_volume"],
+                     "cup_volume": m["cup_volume"], "head_volume": m["head_volume"],
+                     "steady_rate": m["steady_rate"]})
+    finer_first = {"grid": True, "steps_per_cycle": True, "cycles_per_update": False}
+    for name in {r["parameter"] for r in rows}:
+        group = [r for r in rows if r["parameter"] == name]
+        group.sort(key=lambda r: r["value"], reverse=not finer_first[name])
+        # ordered coarse → fine; change relative to the next finer value
+        for a, b in zip(group, group[1:]):
+            a["change_to_finer"] = abs(a["total_volume"] - b["total_volume"]) / b["total_volume"]
+        group[-1]["change_to_finer"] = None
+    (out / "convergence.json").write_text(json.dumps(rows, indent=1))
+    lines = ["parameter,value,total_volume_m3,cup_volume_m3,head_volume_m3,"
+             "steady_rate_m3_per_cycle,change_to_finer"]
+    for r in rows:
+        ch = "" if r["change_to_finer"] is None else f"{r['change_to_finer']:.4g}"
+        lines.append(f"{r['parameter']},{r['value']},{r['total_volume']:.6g},"
+                     f"{r['cup_volume']:.6g},{r['head_volume']:.6g},{r['steady_rate']:.6g},{ch}")
+    (out / "convergence.csv").write_text("\n".join(lines) + "\n")
+    return rows
