@@ -15,9 +15,26 @@ from hipwear.verification import rows_to_table, run_all
 from hipwear.verification.lubrication import hd_table
 
 
+DISCUSSION = """### Reading the table
+
+* **Grid convergence.** The central film is converged to about 1 % from 96² to 192² in every
+  case. The minimum film sits in the narrow side lobes: where the contact is large compared with
+  the cell (300 N, 1000 N) it is converged too; at 3 kN it is still rising at 192² (the lobes
+  are a cell or two wide), so those h_min values are lower bounds, not results.
+* **h_min** agrees with Hamrock–Dowson within 8–15 % wherever it is resolved, for the hip and
+  for the ball on a plane alike.
+* **h_c** is 30–45 % below the formula in every case, and the ball on a plane of the same R_x,
+  run by the same solver, is within 5–8 % of the hip. So the gap is **not** the conformal
+  geometry (a/R ≈ 0.35) but the regime: these contacts are isoviscous and extremely elastic
+  (Moes M = 17–540) where the formula's central-film fit is weakest. Inside the range the
+  formula was fitted on (ball on a plane, M ≈ 1.5, the last row of the `hipwear verify`
+  table) the same solver gives h_c within 6 % of it. Nothing was tuned.
+"""
+
+
 def md_table(header, rows) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    out += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
     return "\n".join(out)
 
 
@@ -64,7 +81,7 @@ def main() -> None:
                         f"{bc / r['hd_h_c']:.2f}"])
     lines.append(md_table(["W (N)", "ω (rad/s)", "η (mPa s)", "Moes M", "run", "h_min",
                            "h_c", "HD h_min", "HD h_c", "h_min / HD", "h_c / HD"], hd_rows))
-    lines += ["", f"(computed in {time.time() - t0:.0f} s)", ""]
+    lines += ["", f"(computed in {time.time() - t0:.0f} s)", "", DISCUSSION]
     Path(a.out).write_text("\n".join(lines) + "\n")
     print(f"wrote {a.out}")
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -23,8 +22,9 @@ def _fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-def _load(config: Optional[Path], preset: Optional[str]):
-    from .config import ConfigError, load_scenario, preset as preset_scenario
+def _load(config: Path | None, preset: str | None):
+    from .config import ConfigError, load_scenario
+    from .config import preset as preset_scenario
 
     try:
         if config is None:
@@ -37,7 +37,7 @@ def _load(config: Optional[Path], preset: Optional[str]):
 @app.command()
 def verify(
     json_out: bool = typer.Option(False, "--json", help="Print the table as a JSON list."),
-    select: Optional[str] = typer.Option(None, "--select", "-k", help="Only cases whose name contains this."),
+    select: str | None = typer.Option(None, "--select", "-k", help="Only cases whose name contains this."),
 ) -> None:
     """Run the verification ladder (DESIGN §5) and print case, quantity, reference, value,
     relative error, tolerance and pass. Exit status 1 when any case fails."""
@@ -65,9 +65,9 @@ def verify(
 
 @plot_app.command("gait")
 def plot_gait_cmd(
-    config: Optional[Path] = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
+    config: Path | None = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
     out: Path = typer.Option(Path("."), "-o", "--out", help="Output directory."),
-    preset: Optional[str] = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
+    preset: str | None = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
 ) -> None:
     """Draw the gait of a scenario: load and angular velocities over one cycle (Fig. 2)."""
     from .model import gait_samples
@@ -93,18 +93,18 @@ def _progress_bar(total: int, label: str):
 
 @app.command()
 def cycle(
-    config: Optional[Path] = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
+    config: Path | None = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
     out: Path = typer.Option(Path("cycle"), "-o", "--out", help="Output directory."),
-    preset: Optional[str] = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
+    preset: str | None = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
 ) -> None:
     """One periodic transient lubrication cycle: NetCDF file and figures (Figs. 8–9).
 
     A constant gait makes it a steady solve (e.g. examples/steady.toml)."""
+    from .lubrication.cycle import run_periodic_cycle
     from .lubrication.ehl import ConvergenceError
     from .model import build_model, cycle_settings
     from .plots import plot_cycle, plot_film_contours, plot_gait, plot_ml_section
     from .results import cycle_dataset, load_peaks, write_dataset
-    from .lubrication.cycle import run_periodic_cycle
 
     scenario = _load(config, preset)
     model = build_model(scenario)
@@ -142,9 +142,9 @@ def cycle(
 
 @app.command()
 def run(
-    config: Optional[Path] = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
+    config: Path | None = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
     out: Path = typer.Option(Path("run"), "-o", "--out", help="Run directory."),
-    preset: Optional[str] = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
+    preset: str | None = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a run already in the directory."),
     map_every: int = typer.Option(1, "--map-every", min=1, help="Store wear maps every N updates."),
 ) -> None:
@@ -189,7 +189,7 @@ def resume(
     map_every: int = typer.Option(1, "--map-every", min=1),
 ) -> None:
     """Continue a run that was stopped or killed, from its last checkpoint."""
-    from .config import load_scenario, scenario_hash
+    from .config import scenario_hash
     from .simulation import CheckpointError, load_checkpoint
 
     cfg = run_dir / "scenario.toml"
@@ -213,8 +213,8 @@ def resume(
 
 @app.command()
 def study(
-    preset: Optional[str] = typer.Option(None, "--preset", help="paper | quick (default quick)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="Any scenario TOML; a "
+    preset: str | None = typer.Option(None, "--preset", help="paper | quick (default quick)."),
+    config: Path | None = typer.Option(None, "--config", help="Any scenario TOML; a "
                                           "non-spherical cup_shape in it is compared too."),
     out: Path = typer.Option(Path("study"), "-o", "--out", help="Output directory."),
     dry: bool = typer.Option(True, "--dry/--no-dry", help="Also run the dry Archard baseline."),
@@ -228,8 +228,15 @@ def study(
     from .config import dump_scenario
     from .lubrication.ehl import ConvergenceError
     from .model import gait_samples
-    from .plots import (plot_gait, plot_ml_sections, plot_peak_films, plot_step_wear_runs,
-                        plot_volumes, plot_wear_maps, plot_wear_rate)
+    from .plots import (
+        plot_gait,
+        plot_ml_sections,
+        plot_peak_films,
+        plot_step_wear_runs,
+        plot_volumes,
+        plot_wear_maps,
+        plot_wear_rate,
+    )
     from .report import study_report
     from .runs import run_in_directory
     from .studies import preworn_study
@@ -439,9 +446,47 @@ def optimize(
                f"{res.files['fig_importances']}")
 
 
+@app.command()
+def convergence(
+    config: Path | None = typer.Argument(None, help="Base scenario (default: the quick preset)."),
+    preset: str | None = typer.Option(None, "--preset"),
+    out: Path = typer.Option(Path("convergence"), "-o", "--out"),
+    grid: str = typer.Option("", "--grid", help="Mesh nodes per direction, e.g. 32,48,64."),
+    steps: str = typer.Option("", "--steps", help="Steps per cycle, e.g. 16,32,64."),
+    update_cycles: str = typer.Option("", "--update-cycles",
+                                      help="Cycles per update, e.g. 200000,100000,50000."),
+) -> None:
+    """Numerical convergence of the wear volume at the total cycles: one parameter varied at
+    a time (mesh, steps per cycle, cycles per update); writes convergence.csv/json."""
+    from .lubrication.ehl import ConvergenceError
+    from .runs import run_in_directory
+    from .studies import convergence_study
+
+    def ints(text: str, name: str) -> tuple[int, ...]:
+        try:
+            return tuple(int(float(v)) for v in text.split(",") if v.strip())
+        except ValueError:
+            _fail(f"--{name} = {text!r}: expected comma-separated integers")
+
+    base = _load(config, preset or (None if config else "quick"))
+    plan = dict(grids=ints(grid, "grid"), steps=ints(steps, "steps"),
+                update_cycles=ints(update_cycles, "update-cycles"))
+    if not any(plan.values()):
+        _fail("give at least one of --grid, --steps, --update-cycles")
+    try:
+        rows = convergence_study(base, out, lambda sc, d: run_in_directory(sc, d),
+                                 log=typer.echo, **plan)
+    except ConvergenceError as exc:
+        _fail(str(exc), 3)
+    for r in rows:
+        ch = "" if r["change_to_finer"] is None else f"  change to finer {r['change_to_finer']:.2%}"
+        typer.echo(f"{r['parameter']:>18} = {r['value']:>8}: total wear "
+                   f"{r['total_volume'] * 1e9:.4f} mm³{ch}")
+
+
 @app.command("config-reference")
 def config_reference_cmd(
-    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Write to this file."),
+    out: Path | None = typer.Option(None, "-o", "--out", help="Write to this file."),
 ) -> None:
     """Print the scenario configuration reference (Markdown), generated from the schema."""
     from .schema_doc import config_reference

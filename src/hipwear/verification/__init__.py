@@ -95,8 +95,10 @@ def _load_cases() -> None:
 def run_all(select: str | None = None) -> list[Row]:
     """Run every registered case (or those whose name contains ``select``)."""
     _load_cases()
+    order = {f"{__name__}.{m}": k for k, m in enumerate(CASE_MODULES)}
+    cases = sorted(CASES, key=lambda c: order.get(c[1].__module__, len(order)))
     rows: list[Row] = []
-    for name, fn in CASES:
+    for name, fn in cases:
         if select and select not in name:
             continue
         try:
