@@ -47,3 +47,24 @@ def test_cycle_command_writes_netcdf_and_figures(tmp_path):
         assert "scenario" in ds.attrs and ds["h_min"].attrs["units"] == "m"
     for name in ("cycle.png", "film_contours.png", "ml_section.png", "gait.png"):
         assert (out / name).stat().st_size > 1000
+
+
+def test_plot_gait_for_every_example(tmp_path):
+    for name in ("prosim", "iso14242", "csv_gait", "steady"):
+        out = tmp_path / name
+        res = runner.invoke(app, ["plot", "gait", str(ROOT / "examples" / f"{name}.toml"),
+                                  "-o", str(out)])
+        assert res.exit_code == 0, res.output
+        assert (out / "gait.png").stat().st_size > 1000
+
+
+def test_steady_example_is_a_hamrock_dowson_case(tmp_path):
+    res = runner.invoke(app, ["cycle", str(ROOT / "examples" / "steady.toml"), "-o",
+                              str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    with xr.open_dataset(tmp_path / "cycle.nc", engine="h5netcdf") as ds:
+        h = ds["h_min"].values
+        # a constant gait is a steady solve: every step has the same film
+        assert abs(h.max() - h.min()) <= 1e-6 * h.max()
+        # the boundary film (20 nm) binds in the side lobes at 3 kN (docs/verification.md)
+        assert 19.9e-9 <= h.min() <= 30e-9

@@ -42,6 +42,8 @@ def load_peaks(load: np.ndarray, count: int = 2) -> list[int]:
     n = len(w)
     peaks = [k for k in range(n) if w[k] >= w[k - 1] and w[k] > w[(k + 1) % n]]
     peaks.sort(key=lambda k: -w[k])
+    if not peaks:  # a constant load: the first step stands for all
+        peaks = [int(np.argmax(w))]
     return sorted(peaks[:count])
 
 
