@@ -710,7 +710,10 @@ class DeformationOperator:
         half = pyfftw.zeros_aligned((2 * nt, nph + 1), dtype=np.complex128)  # rows n_θ.. stay 0
         full = pyfftw.zeros_aligned((2 * nt, nph + 1), dtype=np.complex128)
         outb = pyfftw.zeros_aligned((nt, 2 * nph), dtype=np.float64)
-        flags = ("FFTW_MEASURE",)
+        # FFTW_ESTIMATE: the plan (and so every bit of the result) is the same in every
+        # process; FFTW_MEASURE picks plans by timing, which made runs differ in the last bits
+        # between processes (and resumed runs differ from uninterrupted ones)
+        flags = ("FFTW_ESTIMATE",)
         plans = (
             pyfftw.FFTW(inp, half[:nt], axes=(1,), threads=thr, flags=flags),
             pyfftw.FFTW(half, full, axes=(0,), threads=thr, flags=flags),

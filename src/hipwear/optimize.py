@@ -57,6 +57,8 @@ import io
 import json
 import math
 import numbers
+import re
+import textwrap
 import uuid
 import warnings
 from collections.abc import Callable, Mapping
@@ -67,6 +69,7 @@ from typing import Any
 from .config import ConfigError, Scenario, dump_scenario, override_scenario, scenario_hash
 from .sweep import (
     METRICS,
+    _register,
     _resolve_files,
     _short,
     _write_json,
@@ -606,9 +609,17 @@ def run_optimization(spec: OptimizeSpec, out: str | Path, client=None, *,
             progress(prog)
 
     owns = client is None
-    ctx = sweep_client(scheduler, workers) if owns else contextlib.nullcontext(client)
+    if not stale and prog.finished >= target:
+        ctx = contextlib.nullcontext(None)  # nothing to run: no cluster
+    elif owns:
+        ctx = sweep_client(scheduler, workers)
+    else:
+        ctx = contextlib.nullcontext(client)
     with ctx as cl:
         from distributed import wait
+
+        if cl is not None and not owns:
+            _register(cl)
 
         def submit(trial, params: dict) -> None:
             try:
@@ -695,8 +706,18 @@ def param_importances(study) -> tuple[dict[str, float], str]:
             notes.append("PED-ANOVA evaluator (fANOVA needs scikit-learn)")
         except (ValueError, RuntimeError, ZeroDivisionError) as exc:
             return {}, f"importances unavailable: {exc}"
-    notes += [str(w.message) for w in caught
-              if not issubclass(w.category, DeprecationWarning)]
+    few = []
+    for w in caught:
+        if issubclass(w.category, DeprecationWarning):
+            continue
+        m = re.match(r"Some regimes for parameter `(.+)` have less than", str(w.message))
+        if m:
+            few.append(m.group(1))
+        else:
+            notes.append(str(w.message))
+    if few:
+        notes.append("few trials in some regimes of " + ", ".join(dict.fromkeys(few))
+                     + ": these importances may be inaccurate")
     return {k: float(v) for k, v in imp.items()}, "; ".join(dict.fromkeys(notes))
 
 
@@ -773,6 +794,7 @@ def plot_history(study, objective: str, path: str | Path) -> Path:
         ax.text(0.5, 0.5, "no completed trials yet", ha="center", va="center",
                 transform=ax.transAxes)
     ax.set_xlabel("trial")
+    ax.xaxis.get_major_locator().set_params(integer=True)
     ax.set_ylabel(f"{objective} ({label})" if label and label != "1" else objective)
     ax.grid(alpha=0.3)
     ax.set_title(f"optimisation history: {study.study_name}")
@@ -787,15 +809,15 @@ def plot_importances(importances: Mapping[str, float], note: str, path: str | Pa
     if importances:
         items = sorted(importances.items(), key=lambda kv: kv[1])
         ax.barh([k for k, _ in items], [v for _, v in items], color="tab:blue")
-        ax.set_xlabel("importance (fraction of the objective's variance)")
+        ax.set_xlabel("importance (normalised to sum 1)")
         ax.set_xlim(0, 1)
         ax.grid(alpha=0.3, axis="x")
     else:
         ax.set_axis_off()
     title = "parameter importances"
     if note:
-        title += "\n" + (note if len(note) < 110 else note[:107] + "...")
-    ax.set_title(title, fontsize=9)
+        title += "\n" + "\n".join(textwrap.wrap(note, 100)[:4])
+    ax.set_title(title, fontsize=8)
     return _save(fig, path)
 
 

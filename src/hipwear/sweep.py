@@ -648,6 +648,7 @@ class PinThreads(_WorkerPlugin):
 
 
 def _register(client) -> None:
+    """Register :class:`PinThreads` on ``client``'s workers (and on any that join later)."""
     plugin = PinThreads()
     reg = getattr(client, "register_plugin", None)
     if reg is not None:
@@ -804,6 +805,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, client=None, *, workers: int = 2
     owns = client is None
     ctx = sweep_client(scheduler, workers) if owns else contextlib.nullcontext(client)
     with ctx as cl:
+        if not owns:
+            _register(cl)
         nthreads = max(1, sum(cl.nthreads().values()))
         futures = {}
         for h, sc in todo.items():

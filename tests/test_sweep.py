@@ -1,0 +1,393 @@
+"""Sweeps and optimisation on Dask: spec validation, a real two-worker LocalCluster, equality
+with serial runs, failures kept per case, resume after an interruption, an Optuna study that
+is stored, reloaded and continued."""
+
+import csv
+import io
+import json
+import math
+import os
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from typer.testing import CliRunner
+
+from hipwear.config import ConfigError, dump_scenario, load_scenario, scenario_hash
+from hipwear.sweep import (
+    METRICS,
+    load_sweep_spec,
+    read_case_record,
+    run_case,
+    run_sweep,
+    sweep_client,
+    sweep_dataset,
+    sweep_spec_from_dict,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# a tiny wear run: 16 x 16 mesh, 8 steps per cycle, 2 wear updates (about 1.5 s on one core)
+TINY = {
+    "numerics.n_theta": 16,
+    "numerics.n_phi": 16,
+    "numerics.steps_per_cycle": 8,
+    "numerics.cycles_per_update": 500_000,
+    "numerics.total_cycles": 1_000_000,
+}
+
+
+def _spec(parameters, mode="grid", **sweep):
+    return {"sweep": {"preset": "quick", "mode": mode, **sweep}, "base": dict(TINY),
+            "parameters": parameters}
+
+
+def _csv_rows(path):
+    return list(csv.DictReader(io.StringIO(Path(path).read_text())))
+
+
+# --------------------------------------------------------------------------------------------
+# the specification (no cluster)
+
+
+def test_grid_zip_and_ranges_expand_in_order(tmp_path):
+    spec = sweep_spec_from_dict(_spec({
+        "bearing.radial_clearance": [20e-6, 30e-6],
+        "bearing.inclination_deg": {"start": 40.0, "stop": 50.0, "num": 3},
+    }))
+    assert spec.shape == (2, 3) and spec.n_cases == 6
+    cases = spec.cases()
+    # row-major: the first parameter varies slowest
+    got = [(c.values["bearing.radial_clearance"], c.values["bearing.inclination_deg"])
+           for c in cases]
+    assert got == [(20e-6, 40.0), (20e-6, 45.0), (20e-6, 50.0),
+                   (30e-6, 40.0), (30e-6, 45.0), (30e-6, 50.0)]
+    for c in cases:
+        assert c.valid and c.scenario.bearing.radial_clearance == c.values[
+            "bearing.radial_clearance"]
+        assert c.scenario.bearing.inclination_deg == c.values["bearing.inclination_deg"]
+        assert c.scenario.numerics.n_theta == 16  # the [base] overrides
+    assert len({c.hash for c in cases}) == 6 and all(len(c.key) == 12 for c in cases)
+
+    # zip; integer and log ranges; { values = [...] }; unquoted dotted keys (nested tables)
+    text = """
+[sweep]
+preset = "quick"
+mode = "zip"
+[parameters]
+numerics.n_theta = { start = 16, stop = 32, num = 3 }
+"wear.wear_coefficient" = { start = 1e-17, stop = 4e-17, num = 3, log = true }
+"wear.roughness" = { values = [20e-9, 30e-9, 40e-9] }
+"""
+    z = sweep_spec_from_dict(tomllib.loads(text))
+    assert z.shape == (3,)
+    assert z.parameters["numerics.n_theta"] == (16, 24, 32)
+    assert all(isinstance(v, int) for v in z.parameters["numerics.n_theta"])
+    # geometric spacing: 1, 2, 4 x 1e-17 (to rounding of numpy.geomspace)
+    assert np.allclose(z.parameters["wear.wear_coefficient"], [1e-17, 2e-17, 4e-17],
+                       rtol=1e-12, atol=0)
+    c = z.cases()[1]
+    assert (c.scenario.numerics.n_theta, c.scenario.wear.roughness) == (24, 30e-9)
+
+
+def test_base_file_relative_to_the_spec_with_preset(tmp_path):
+    (tmp_path / "base.toml").write_text('name = "b"\n[bearing]\ninclination_deg = 40.0\n')
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text('[sweep]\nbase = "base.toml"\npreset = "quick"\n'
+                         '[parameters]\n"wear.roughness" = [30e-9, 40e-9]\n')
+    spec = load_sweep_spec(spec_file)
+    assert spec.name == "s"
+    assert spec.base.name == "b" and spec.base.bearing.inclination_deg == 40.0
+    assert spec.base.numerics.n_theta == 48  # the quick preset under the file
+    assert spec.base == load_scenario(tmp_path / "base.toml", preset="quick")
+
+
+@pytest.mark.parametrize("data, expected", [
+    ({"sweep": {"mdoe": "grid"}, "parameters": {"wear.roughness": [1e-8]}},
+     ["sweep.mdoe", "did you mean 'mode'"]),
+    ({"sweep": {"mode": "cartesian"}, "parameters": {"wear.roughness": [1e-8]}},
+     ["sweep.mode = 'cartesian'", "'grid'", "'zip'"]),
+    ({"sweep": {}}, ["parameters: missing"]),
+    ({"parameters": {"wear.roughness": 3e-8}}, ['parameters."wear.roughness" = 3e-08',
+                                                "must be a list"]),
+    ({"parameters": {"wear.roughness": []}}, ['parameters."wear.roughness"', "at least one"]),
+    ({"parameters": {"wear.roughness": [1e-8, 2e-8, 1e-8]}},
+     ['parameters."wear.roughness"[2]', "repeats entry [0]"]),
+    ({"parameters": {"wear.roughness": {"start": 1e-8, "stop": 2e-8}}},
+     ['parameters."wear.roughness"', "missing 'num'"]),
+    ({"parameters": {"wear.roughness": {"start": 1e-8, "stop": 2e-8, "num": 2, "step": 1}}},
+     ['parameters."wear.roughness".step', "unknown key"]),
+    ({"parameters": {"wear.roughness": {"start": -1e-8, "stop": 2e-8, "num": 2, "log": True}}},
+     ['parameters."wear.roughness"', "log = true needs start > 0"]),
+    ({"sweep": {"mode": "zip"}, "parameters": {"wear.roughness": [1e-8, 2e-8],
+                                               "bearing.inclination_deg": [40.0]}},
+     ["mode = 'zip'", '"wear.roughness": 2', '"bearing.inclination_deg": 1']),
+    ({"parameters": {"bearing.radial_clearence": [2e-5, 3e-5]}},
+     ["every case is invalid", "bearing.radial_clearence", "did you mean 'radial_clearance'"]),
+    ({"sweep": {"preset": "fast"}, "parameters": {"wear.roughness": [1e-8]}},
+     ["sweep.preset = 'fast'", "'quick'"]),
+    ({"sweep": {"base": "nowhere.toml"}, "parameters": {"wear.roughness": [1e-8]}},
+     ["the base scenario", "nowhere.toml", "not found"]),
+    ({"base": {"numerics.n_theta": 3}, "parameters": {"wear.roughness": [1e-8]}},
+     ["the base scenario", "numerics.n_theta = 3", ">= 8"]),
+    ({"cases": [], "parameters": {"wear.roughness": [1e-8]}},
+     ["cases = []", "unknown key at the top level"]),
+])
+def test_spec_errors_name_the_key(tmp_path, data, expected):
+    with pytest.raises(ConfigError) as err:
+        sweep_spec_from_dict(data, base_dir=tmp_path, source="s.toml")
+    msg = str(err.value)
+    assert msg.startswith("sweep spec 's.toml'")
+    for part in expected:
+        assert part in msg, msg
+    assert "Traceback" not in msg and "pydantic" not in msg
+
+
+def test_invalid_combination_is_reported_per_case():
+    spec = sweep_spec_from_dict(_spec({"bearing.radial_clearance": [25e-6, 1e-8]}))
+    ok, bad = spec.cases()
+    assert ok.valid and ok.error is None
+    # the boundary film (20 nm) must be thinner than the clearance: only this case is invalid
+    assert not bad.valid and bad.hash is None
+    assert "wear.boundary_film" in bad.error and "radial clearance 1e-08" in bad.error
+
+
+def test_gathering_synthetic_records_with_table_values():
+    spec = sweep_spec_from_dict(_spec({"bearing.cup_shape": [
+        {"kind": "sphere"}, {"kind": "gaussian", "depth": 1e-6, "sigma_deg": 15.0}]},
+        mode="zip"))
+    cases = spec.cases()
+    recs = [{"status": "ok", "hash": cases[0].hash, "metrics": {"total_volume": 2.5e-9}},
+            {"status": "failed", "hash": cases[1].hash, "error_type": "ConvergenceError",
+             "error": "no convergence", "metrics": {}}]
+    ds = sweep_dataset(spec, cases, recs)
+    assert ds["total_volume"].dims == ("case",)
+    assert list(ds["bearing.cup_shape"].values) == ["kind=sphere",
+                                                    "kind=gaussian, depth=1e-06, sigma_deg=15.0"]
+    assert ds["total_volume"].values[0] == 2.5e-9 and math.isnan(ds["total_volume"].values[1])
+    assert list(ds["status"].values) == ["ok", "failed"]
+    assert ds["error"].values[1] == "ConvergenceError: no convergence"
+    assert set(METRICS) <= set(ds.data_vars)
+
+
+def test_run_case_never_raises(tmp_path):
+    rec = run_case("this is = not [valid toml", str(tmp_path / "x"))
+    assert rec["status"] == "failed" and rec["error_type"] == "TOMLDecodeError"
+    rec = run_case('[numerics]\nn_theta = 3\n', str(tmp_path / "y"))
+    assert rec["status"] == "failed" and "numerics.n_theta" in rec["error"]
+
+
+def test_examples_are_valid():
+    spec = load_sweep_spec(ROOT / "examples" / "sweep_quick.toml")
+    assert spec.n_cases >= 4 and all(c.valid for c in spec.cases())
+    from hipwear.optimize import load_optimize_spec
+
+    opt = load_optimize_spec(ROOT / "examples" / "optimize_quick.toml")
+    assert {"depth", "sigma_deg", "phi0_deg", "theta0_deg"} <= set(opt.family_space["gaussian"])
+    assert opt.families == ("sphere", "gaussian")
+
+
+# --------------------------------------------------------------------------------------------
+# on a real LocalCluster of two worker processes
+
+
+@pytest.fixture(scope="module")
+def client():
+    with sweep_client(workers=2) as cl:
+        yield cl
+
+
+def test_workers_are_separate_processes_pinned_to_one_thread(client):
+    assert sorted(client.nthreads().values()) == [1, 1]
+    env = client.run(lambda: (os.getpid(), os.environ.get("OMP_NUM_THREADS"),
+                              os.environ.get("OPENBLAS_NUM_THREADS"),
+                              os.environ.get("MKL_NUM_THREADS"),
+                              os.environ.get("NUMBA_NUM_THREADS")))
+    pids = {v[0] for v in env.values()}
+    assert len(pids) == 2 and os.getpid() not in pids
+    assert all(v[1:] == ("1", "1", "1", "1") for v in env.values())
+
+
+def test_sweep_equals_serial_runs_and_failures_stay_per_case(client, tmp_path):
+    spec = sweep_spec_from_dict(_spec({
+        "bearing.radial_clearance": [25e-6, 30e-6, 1e-8],
+        # one iteration cannot converge: a convergence failure in the solver
+        "numerics.max_iterations": [200, 1],
+    }))
+    res = run_sweep(spec, tmp_path / "sw", client)
+    status = [r["status"] for r in res.records]
+    assert status == ["ok", "failed", "ok", "failed", "invalid", "invalid"]
+    for r in res.records:
+        if r["status"] == "failed":
+            assert r["error_type"] == "ConvergenceError" and r["error"]
+            assert (Path(r["case_dir"]) / "error.json").exists()
+        if r["status"] == "invalid":
+            assert "wear.boundary_film" in r["error"]
+
+    ds = xr.open_dataset(tmp_path / "sw" / "sweep.nc", engine="h5netcdf").load()
+    assert ds["total_volume"].dims == ("bearing.radial_clearance", "numerics.max_iterations")
+    assert list(ds["bearing.radial_clearance"].values) == [25e-6, 30e-6, 1e-8]
+    assert ds["status"].sel({"bearing.radial_clearance": 30e-6,
+                             "numerics.max_iterations": 1}).item() == "failed"
+    assert np.isnan(ds["total_volume"].values[:, 1]).all()
+    rows = _csv_rows(tmp_path / "sw" / "summary.csv")
+    assert [r["status"] for r in rows] == status
+    assert "ConvergenceError" in rows[1]["error_type"] and "boundary_film" in rows[4]["error"]
+
+    # the same cases run serially in this process give exactly the same numbers (the solver
+    # is deterministic and a worker's one thread changes no summation order). This needs the
+    # same FFT plans in every process: at 16 x 16 FFTW_MEASURE settles on one plan (checked
+    # with 6 concurrent processes); at 32 x 32 and up its timing-based choice can differ
+    # between processes and move the volumes by ~1e-12 relative.
+    for case, rec in zip(res.cases, res.records):
+        if rec["status"] != "ok":
+            continue
+        ser = run_case(dump_scenario(case.scenario), str(tmp_path / "serial" / case.key))
+        assert ser["status"] == "ok" and not ser["reused"]
+        for k in ("total_volume", "cup_volume", "head_volume", "steady_rate",
+                  "running_in_rate", "cup_max_depth", "head_max_depth", "h_min"):
+            assert ser["metrics"][k] == rec["metrics"][k], k
+        assert ds["total_volume"].values.flat[case.index] == ser["metrics"]["total_volume"]
+        a = xr.open_dataset(Path(rec["case_dir"]) / "result.nc", engine="h5netcdf").load()
+        b = xr.open_dataset(tmp_path / "serial" / case.key / "result.nc",
+                            engine="h5netcdf").load()
+        assert np.array_equal(a["cup_depth"].values, b["cup_depth"].values)
+        assert np.array_equal(a["head_depth"].values, b["head_depth"].values)
+
+
+def test_interrupted_sweep_resumes_without_recomputing(client, tmp_path):
+    spec = sweep_spec_from_dict(_spec(
+        {"bearing.radial_clearance": [22e-6, 25e-6, 28e-6, 31e-6]}, mode="zip"))
+    out = tmp_path / "sw"
+
+    def interrupt(p):
+        if p.done >= 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, out, client, progress=interrupt)
+    # the summary written on the way out marks what did not finish
+    assert "pending" in [r["status"] for r in _csv_rows(out / "summary.csv")]
+    cases = spec.cases()
+    finished, stamps = set(), {}
+    for c in cases:
+        d = out / "cases" / c.key
+        if read_case_record(d, c.hash) is not None:
+            finished.add(c.index)
+            stamps[c.index] = [(d / n).stat().st_mtime_ns for n in ("result.nc",
+                                                                     "metrics.json")]
+    assert 1 <= len(finished) < len(cases)
+
+    res = run_sweep(spec, out, client)
+    assert [r["status"] for r in res.records] == ["ok"] * 4
+    for c, r in zip(res.cases, res.records):
+        d = out / "cases" / c.key
+        if c.index in finished:
+            assert r["reused"]
+            assert [(d / n).stat().st_mtime_ns for n in ("result.nc", "metrics.json")] == \
+                stamps[c.index]
+        elif not r["reused"]:
+            assert c.index not in finished
+    # only missing cases ran (a case still running at the interruption finished on its own
+    # and is read back): at least one had never started
+    assert 1 <= res.ran <= len(cases) - len(finished)
+    ds = res.dataset
+    assert ds["total_volume"].dims == ("case",)
+    assert list(ds["bearing.radial_clearance"].values) == [22e-6, 25e-6, 28e-6, 31e-6]
+    assert np.all(np.isfinite(ds["total_volume"].values))
+    # and once more: nothing runs at all
+    again = run_sweep(spec, out, client)
+    assert again.ran == 0 and again.reused == 4
+    assert np.array_equal(again.dataset["total_volume"].values, ds["total_volume"].values)
+
+
+def test_optimization_stores_reloads_and_continues_its_study(client, tmp_path):
+    import optuna
+
+    from hipwear.optimize import optimize_spec_from_dict, run_optimization
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    data = {
+        "optimize": {"preset": "quick", "name": "t", "trials": 3, "in_flight": 2, "seed": 0,
+                     "cycles": 1_000_000},
+        "base": dict(TINY),
+        "cup_shape": {"families": ["sphere", "gaussian"],
+                      "gaussian": {"depth": {"low": 0.3e-6, "high": 3e-6, "log": True},
+                                   "sigma_deg": {"low": 8.0, "high": 25.0}}},
+    }
+    spec = optimize_spec_from_dict(data)
+    out = tmp_path / "opt"
+    res = run_optimization(spec, out, client)
+    db = out / "optuna.db"
+    assert db.exists() and res.storage == f"sqlite:///{db}"
+    study = optuna.load_study(study_name="t", storage=res.storage)
+    assert len(study.trials) == 3 and res.new_trials == 3
+    values = {t.number: t.value for t in study.trials}
+    best = json.loads((out / "best.json").read_text())
+    assert best["value"] == min(v for v in values.values() if v is not None)
+    assert best["trial"] == study.best_trial.number
+    # the best design's TOML reloads to the scenario of the trial's case
+    sc = load_scenario(out / "best_scenario.toml")
+    assert scenario_hash(sc) == best["scenario_hash"]
+    rec = read_case_record(out / "cases" / best["scenario_hash"][:12], best["scenario_hash"])
+    assert rec["metrics"]["total_volume"] == best["value"]
+    assert len(_csv_rows(out / "trials.csv")) == 3
+    imp = json.loads((out / "importances.json").read_text())
+    assert imp["importances"] == {} and "too few completed trials" in imp["note"]
+    for name in ("fig_history.png", "fig_importances.png"):
+        assert (out / name).stat().st_size > 1000
+
+    # a run stopped with a trial in flight leaves it RUNNING in the storage: resuming to 4
+    # trials evaluates that trial (same design) rather than asking for a new one, and keeps
+    # the stored ones as they were
+    stale = study.ask()
+    stale_params = spec.suggest(stale)
+    res2 = run_optimization(spec, out, client, trials=4)
+    study = optuna.load_study(study_name="t", storage=res2.storage)
+    assert len(study.trials) == 4 and res2.new_trials == 1
+    assert {t.number: t.value for t in study.trials if t.number < 3} == values
+    t3 = study.trials[3]
+    assert t3.number == stale.number and t3.state.name == "COMPLETE"
+    assert t3.params == stale_params and t3.user_attrs["status"] == "ok"
+    assert len(_csv_rows(out / "trials.csv")) == 4
+    # a study made for another objective is not silently mixed in
+    other = optimize_spec_from_dict({**data, "optimize": {**data["optimize"],
+                                                          "objective": "steady_rate"}})
+    with pytest.raises(ConfigError, match="another objective"):
+        run_optimization(other, out, client)
+
+
+def test_cli_sweep_on_a_running_scheduler(client, tmp_path):
+    from hipwear.cli import app
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\npreset = "quick"\nmode = "zip"\n[base]\n'
+                    + "".join(f'"{k}" = {v}\n' for k, v in TINY.items())
+                    + '[parameters]\n"wear.roughness" = [30e-9, 45e-9]\n')
+    res = CliRunner().invoke(app, ["sweep", str(spec), "-o", str(tmp_path / "o"),
+                                   "--scheduler", client.scheduler.address])
+    assert res.exit_code == 0, res.output
+    assert "2 ok (0 reused, 2 run), 0 failed, 0 invalid" in res.output
+    assert [r["status"] for r in _csv_rows(tmp_path / "o" / "summary.csv")] == ["ok", "ok"]
+    bad = CliRunner().invoke(app, ["sweep", str(tmp_path / "missing.toml")])
+    assert bad.exit_code == 2 and "not found" in bad.output
+
+
+def test_param_importances_handles_small_and_flat_studies():
+    import optuna
+
+    from hipwear.optimize import param_importances
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    flat = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    flat.optimize(lambda t: 1.0 + 0 * t.suggest_float("x", 0, 1), n_trials=6)
+    imp, note = param_importances(flat)
+    assert imp == {} and "same objective value" in note
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    study.optimize(lambda t: t.suggest_float("x", 0, 1) ** 2 + 1e-3 * t.suggest_float("y", 0, 1),
+                   n_trials=12)
+    imp, _ = param_importances(study)
+    # importances are normalised: they sum to 1 (to rounding)
+    assert set(imp) == {"x", "y"} and abs(sum(imp.values()) - 1.0) < 1e-9
