@@ -11,10 +11,15 @@ import typer
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
-    help="hipwear: lubricated wear of hip-replacement bearings (EHL + film-dependent Archard wear).",
+    help="hipwear: lubricated wear of hip-replacement bearings (EHL + film-dependent "
+         "Archard wear).",
 )
 plot_app = typer.Typer(no_args_is_help=True, help="Draw figures.")
 app.add_typer(plot_app, name="plot")
+
+
+_CONFIG_HELP = "Scenario TOML (built-in paper defaults if omitted)."
+_PRESET_HELP = "Preset under the config: paper | quick."
 
 
 def _fail(message: str, code: int = 2) -> None:
@@ -37,7 +42,8 @@ def _load(config: Path | None, preset: str | None):
 @app.command()
 def verify(
     json_out: bool = typer.Option(False, "--json", help="Print the table as a JSON list."),
-    select: str | None = typer.Option(None, "--select", "-k", help="Only cases whose name contains this."),
+    select: str | None = typer.Option(None, "--select", "-k",
+                                      help="Only cases whose name contains this."),
 ) -> None:
     """Run the verification ladder (DESIGN §5) and print case, quantity, reference, value,
     relative error, tolerance and pass. Exit status 1 when any case fails."""
@@ -65,9 +71,9 @@ def verify(
 
 @plot_app.command("gait")
 def plot_gait_cmd(
-    config: Path | None = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
+    config: Path | None = typer.Argument(None, help=_CONFIG_HELP),
     out: Path = typer.Option(Path("."), "-o", "--out", help="Output directory."),
-    preset: str | None = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
+    preset: str | None = typer.Option(None, "--preset", help=_PRESET_HELP),
 ) -> None:
     """Draw the gait of a scenario: load and angular velocities over one cycle (Fig. 2)."""
     from .model import gait_samples
@@ -93,9 +99,9 @@ def _progress_bar(total: int, label: str):
 
 @app.command()
 def cycle(
-    config: Path | None = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
+    config: Path | None = typer.Argument(None, help=_CONFIG_HELP),
     out: Path = typer.Option(Path("cycle"), "-o", "--out", help="Output directory."),
-    preset: str | None = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
+    preset: str | None = typer.Option(None, "--preset", help=_PRESET_HELP),
 ) -> None:
     """One periodic transient lubrication cycle: NetCDF file and figures (Figs. 8–9).
 
@@ -135,17 +141,19 @@ def cycle(
                        roughness=scenario.wear.roughness)
     plot_ml_section([ds], ["cycle mean"], out / "ml_section.png")
     typer.echo(
-        f"periodic after {cyc.cycles} cycle(s); h_min over the cycle {cyc.h_min.min() * 1e9:.2f} nm, "
+        f"periodic after {cyc.cycles} cycle(s); h_min over the cycle "
+        f"{cyc.h_min.min() * 1e9:.2f} nm, "
         f"p_max {cyc.p_max.max() / 1e6:.2f} MPa; wrote {path} and figures in {out}"
     )
 
 
 @app.command()
 def run(
-    config: Path | None = typer.Argument(None, help="Scenario TOML (built-in paper defaults if omitted)."),
+    config: Path | None = typer.Argument(None, help=_CONFIG_HELP),
     out: Path = typer.Option(Path("run"), "-o", "--out", help="Run directory."),
-    preset: str | None = typer.Option(None, "--preset", help="Preset under the config: paper | quick."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a run already in the directory."),
+    preset: str | None = typer.Option(None, "--preset", help=_PRESET_HELP),
+    overwrite: bool = typer.Option(False, "--overwrite",
+                                   help="Replace a run already in the directory."),
     map_every: int = typer.Option(1, "--map-every", min=1, help="Store wear maps every N updates."),
 ) -> None:
     """A wear simulation to the total cycles (Eq. 4–12): checkpoints after every update, then

@@ -94,6 +94,30 @@ def plot_cycle(ds, path: str | Path, title: str | None = None) -> Path:
     return _save(fig, path)
 
 
+def _loaded_window(films, th, ph):
+    """Index slices of the box where any of the films (nm) is below 1 µm, padded."""
+    near = np.any([f < 1000.0 for f in films], axis=0)
+    ii, jj = np.nonzero(near) if near.any() else (np.arange(len(th)), np.arange(len(ph)))
+    pad = max(2, len(th) // 32)
+    return (slice(max(ii.min() - pad, 0), min(ii.max() + pad + 1, len(th))),
+            slice(max(jj.min() - pad, 0), min(jj.max() + pad + 1, len(ph))))
+
+
+def _film_panel(fig, ax, ph, th, h, window, roughness: float, title: str) -> None:
+    """Film contours (nm) on (φ, θ) in degrees with the λ = 3 line in white."""
+    si, sj = window
+    top = 4 * 3 * roughness * 1e9
+    cs = ax.contourf(ph[sj], th[si], np.minimum(h[si, sj], top),
+                     levels=np.linspace(0.0, top, 25), cmap="viridis", extend="max")
+    ax.contour(ph[sj], th[si], h[si, sj], levels=[3 * roughness * 1e9], colors="w",
+               linewidths=1.0)
+    fig.colorbar(cs, ax=ax, label="film thickness (nm)")
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("φ (degree)")
+    ax.set_ylabel("θ (degree)")
+    ax.set_aspect("equal")
+
+
 def plot_film_contours(ds, path: str | Path, steps=None, roughness: float = 40e-9,
                        title: str | None = None) -> Path:
     """Film-thickness contours at chosen instants (the paper's Fig. 8), with the λ = 3 line."""
@@ -104,26 +128,12 @@ def plot_film_contours(ds, path: str | Path, steps=None, roughness: float = 40e-
     ph = ds["phi_deg"].values
     period = ds["time"].values[1] * ds.sizes["step"]
     films = [ds["film"].sel(field_step=k).values * 1e9 for k in steps]
-    # show the loaded zone: the box where the film is below 1 µm at any shown instant, padded
-    near = np.any([f < 1000.0 for f in films], axis=0)
-    ii, jj = np.nonzero(near) if near.any() else (np.arange(len(th)), np.arange(len(ph)))
-    pad = max(2, len(th) // 32)
-    si = slice(max(ii.min() - pad, 0), min(ii.max() + pad + 1, len(th)))
-    sj = slice(max(jj.min() - pad, 0), min(jj.max() + pad + 1, len(ph)))
-    top = 4 * 3 * roughness * 1e9
+    window = _loaded_window(films, th, ph)
     for ax, k, h in zip(axes[0], steps, films):
-        levels = np.linspace(0.0, top, 25)
-        cs = ax.contourf(ph[sj], th[si], np.minimum(h[si, sj], top), levels=levels,
-                         cmap="viridis", extend="max")
-        ax.contour(ph[sj], th[si], h[si, sj], levels=[3 * roughness * 1e9], colors="w",
-                   linewidths=1.0)
-        fig.colorbar(cs, ax=ax, label="film thickness (nm)")
         tk = float(ds["time"].values[k])
-        ax.set_title(f"t = {100 * tk / period:.0f} % of the cycle, "
-                     f"min {np.nanmin(h):.1f} nm (white: λ = 3)", fontsize=9)
-        ax.set_xlabel("φ (degree)")
-        ax.set_ylabel("θ (degree)")
-        ax.set_aspect("equal")
+        _film_panel(fig, ax, ph, th, h, window, roughness,
+                    f"t = {100 * tk / period:.0f} % of the cycle, min {np.nanmin(h):.1f} nm "
+                    "(white: λ = 3)")
     if title:
         fig.suptitle(title)
     return _save(fig, path)
@@ -266,31 +276,18 @@ def plot_peak_films(datasets, labels, path: str | Path, roughness: float = 40e-9
     rows = len(datasets)
     fig, axes = plt.subplots(rows, 2, figsize=(10.0, 4.2 * rows), constrained_layout=True,
                              squeeze=False)
-    top = 4 * 3 * roughness * 1e9
     for r, (ds, lab) in enumerate(zip(datasets, labels)):
         films = ds[f"{cycle}_cycle_peak_film"].values * 1e9
         steps = ds[f"{cycle}_cycle_peak_step"].values
         th = ds["theta_deg"].values
         ph = ds["phi_deg"].values
-        near = np.any(films < 1000.0, axis=0)
-        ii, jj = np.nonzero(near) if near.any() else (np.arange(len(th)), np.arange(len(ph)))
-        pad = max(2, len(th) // 32)
-        si = slice(max(ii.min() - pad, 0), min(ii.max() + pad + 1, len(th)))
-        sj = slice(max(jj.min() - pad, 0), min(jj.max() + pad + 1, len(ph)))
+        window = _loaded_window(films, th, ph)
         t = ds["step_time"].values
         period = t[1] * len(t)
         for c, (h, k) in enumerate(zip(films, steps)):
-            ax = axes[r][c]
-            cs = ax.contourf(ph[sj], th[si], np.minimum(h[si, sj], top),
-                             levels=np.linspace(0, top, 25), cmap="viridis", extend="max")
-            ax.contour(ph[sj], th[si], h[si, sj], levels=[3 * roughness * 1e9], colors="w",
-                       linewidths=1.0)
-            fig.colorbar(cs, ax=ax, label="film thickness (nm)")
-            ax.set_title(f"{lab}: {100 * t[int(k)] / period:.0f} % of the {cycle} cycle, "
-                         f"min {h.min():.1f} nm", fontsize=9)
-            ax.set_xlabel("φ (degree)")
-            ax.set_ylabel("θ (degree)")
-            ax.set_aspect("equal")
+            _film_panel(fig, axes[r][c], ph, th, h, window, roughness,
+                        f"{lab}: {100 * t[int(k)] / period:.0f} % of the {cycle} cycle, "
+                        f"min {h.min():.1f} nm")
     if title:
         fig.suptitle(title)
     return _save(fig, path)

@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -34,7 +32,7 @@ from . import wear as wear_mod
 from .lubrication.cycle import CycleResult, run_periodic_cycle
 from .lubrication.ehl import ConvergenceError, StepInput
 from .model import Model, cycle_settings
-from .results import load_peaks, ml_section
+from .results import atomic_write, load_peaks, ml_section
 
 __all__ = [
     "SimulationState",
@@ -317,19 +315,11 @@ def save_checkpoint(state: SimulationState, path: str | Path, scenario_hash: str
         "seconds": state.seconds,
     }
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-    fd, tmp = tempfile.mkstemp(prefix=".checkpoint.", suffix=".npz", dir=path.parent)
-    os.close(fd)
-    try:
+    def write(tmp):
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+
+    return atomic_write(path, write)
 
 
 def load_checkpoint(path: str | Path, scenario_hash: str | None = None) -> SimulationState:

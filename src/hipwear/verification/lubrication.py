@@ -98,11 +98,10 @@ def _newtonian_solver(grid, model, viscosity, boundary_film, max_iterations=150,
                                     couette_scheme=scheme))
 
 
-def steady_hip(n: int, load: float, angular_speed: float, viscosity: float,
-               boundary_film: float = 1e-9, radius: float = 0.018, clearance: float = 25e-6,
-               inclination: float = np.radians(45.0)):
-    """Steady EHL of the paper's joint (half-space, Newtonian): load along the superior
-    direction, flexion about the medial–lateral axis. Returns (solution, E′, R_x)."""
+def _hip_step(n, load, angular_speed, viscosity, dry=False, boundary_film=1e-9,
+              radius=0.018, clearance=25e-6, inclination=np.radians(45.0)):
+    """A steady solve of the paper's joint (half-space, Newtonian), load along the superior
+    direction, flexion about the medial–lateral axis. Returns (grid, solver, solution, E′, R_x)."""
     from ..elasticity import HalfSpaceModel
     from ..lubrication.ehl import StepInput
 
@@ -112,9 +111,17 @@ def steady_hip(n: int, load: float, angular_speed: float, viscosity: float,
     v = np.array([-np.sin(inclination), np.cos(inclination), 0.0])
     m = np.array([np.cos(inclination), np.sin(inclination), 0.0])
     inp = StepInput(load=load * v, omega=angular_speed * m, h_static=np.full(g.shape, clearance))
-    sol = solver.solve_cold(inp, model.composite_modulus, clearance)
-    r_x = radius * (radius + clearance) / clearance
-    return sol, model.composite_modulus, r_x
+    sol = solver.solve_cold(inp, model.composite_modulus, clearance, dry=dry)
+    return g, solver, sol, model.composite_modulus, radius * (radius + clearance) / clearance
+
+
+def steady_hip(n: int, load: float, angular_speed: float, viscosity: float,
+               boundary_film: float = 1e-9, radius: float = 0.018, clearance: float = 25e-6,
+               inclination: float = np.radians(45.0)):
+    """Steady EHL of the paper's joint (half-space, Newtonian). Returns (solution, E′, R_x)."""
+    _, _, sol, e_mod, r_x = _hip_step(n, load, angular_speed, viscosity, False, boundary_film,
+                                      radius, clearance, inclination)
+    return sol, e_mod, r_x
 
 
 def steady_ball_on_plane(n: int, load: float, surface_speed: float, viscosity: float,
@@ -151,21 +158,6 @@ def hertz_contact(load: float, r_x: float, modulus: float) -> tuple[float, float
     """Hertz point contact with equivalent radius R_x and E′ = 2E*: (a, p₀) (DESIGN §5.5)."""
     a = (3.0 * load * r_x / (2.0 * modulus)) ** (1.0 / 3.0)
     return a, 3.0 * load / (2.0 * np.pi * a * a)
-
-
-def _hip_step(n, load, angular_speed, viscosity, dry=False, boundary_film=1e-9):
-    from ..elasticity import HalfSpaceModel
-    from ..lubrication.ehl import StepInput
-
-    radius, clearance, beta = 0.018, 25e-6, np.radians(45.0)
-    model = HalfSpaceModel.from_materials(*CoCrMo, *CoCrMo)
-    g = cup_grid(n, n, radius)
-    solver = _newtonian_solver(g, model, viscosity, boundary_film)
-    v = np.array([-np.sin(beta), np.cos(beta), 0.0])
-    m = np.array([np.cos(beta), np.sin(beta), 0.0])
-    inp = StepInput(load=load * v, omega=angular_speed * m, h_static=np.full(g.shape, clearance))
-    sol = solver.solve_cold(inp, model.composite_modulus, clearance, dry=dry)
-    return g, solver, sol, model.composite_modulus, radius * (radius + clearance) / clearance
 
 
 @register("dry contact and its low-speed EHL limit")
