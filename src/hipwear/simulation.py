@@ -139,45 +139,36 @@ class Simulation:
         return cyc, cyc.p, cyc.h
 
     def _dry_cycle(self, state: SimulationState, h_static: np.ndarray):
+        """Dry elastic contact at every step (the Archard baseline), by the active-set solve,
+        each step started from the contact set of the step before."""
         m = self.model
         s = m.samples
-        m.solver.reset()
         sols = []
         guess = None
         for k in range(s.n_steps):
             inp = StepInput(load=np.asarray(s.load[k], float), omega=np.zeros(3),
                             h_static=h_static[k])
-            sol = None
-            if guess is not None:
-                # warm start with the pressure scaled to this step's load
-                scale = float(np.linalg.norm(s.load[k]) / max(np.linalg.norm(s.load[k - 1]),
-                                                                1e-300))
-                try:
-                    sol = m.solver.solve(inp, guess.p * scale, guess.e, dry=True)
-                except ConvergenceError:
-                    sol = None
-            if sol is None:
-                sol = self._dry_continuation(inp, h_static[k])
+            try:
+                sol = m.solver.solve_dry(inp, None if guess is None else guess.p,
+                                         None if guess is None else guess.e)
+            except ConvergenceError:
+                # the active set can alternate on coarse meshes: semismooth Newton instead
+                sol = None
+                if guess is not None:
+                    scale = float(np.linalg.norm(s.load[k])
+                                  / max(np.linalg.norm(s.load[k - 1]), 1e-300))
+                    try:
+                        sol = m.solver.solve(inp, guess.p * scale, guess.e, dry=True)
+                    except ConvergenceError:
+                        sol = None
+                if sol is None:
+                    p0, e0 = m.solver.initial_guess(inp, *m.cold)
+                    sol = m.solver.solve(inp, p0, e0, dry=True, reuse_preconditioner=False)
             sols.append(sol)
             guess = sol
         p = np.stack([x.p for x in sols])
         e = np.stack([x.e for x in sols])
         return _DryCycle(p, e, np.array([x.load_residual for x in sols])), p, None
-
-    def _dry_continuation(self, inp: StepInput, h_k: np.ndarray):
-        """A dry step from the Hertz guess; when the active set cycles on a worn surface,
-        continue from the unworn surface, blending the wear in over a few solves."""
-        m = self.model
-        try:
-            return m.solver.solve_cold(inp, *m.cold, dry=True)
-        except ConvergenceError:
-            pass
-        base = m.h_static()
-        sol = m.solver.solve_cold(replace(inp, h_static=base), *m.cold, dry=True)
-        for f in (0.25, 0.5, 0.75, 1.0):
-            sol = m.solver.solve(replace(inp, h_static=base + f * (h_k - base)), sol.p, sol.e,
-                                 dry=True)
-        return sol
 
     def step(self, state: SimulationState) -> SimulationState:
         """Run update ``state.updates_done`` and return the new state."""

@@ -495,6 +495,85 @@ class EHLSolver:
         gap = inp.h_static[i_c] + d[i_c] - film
         return p, gap * direction
 
+    def solve_dry(self, inp: StepInput, p0: np.ndarray | None = None,
+                  e0: np.ndarray | None = None, max_iterations: int = 200) -> StepSolution:
+        """Dry elastic contact by an active-set method with exact solves on the contact set.
+
+        For a contact set C the equations h_i = h_b (i ∈ C), p_i = 0 (i ∉ C) and the load
+        balance Σ p n A = W are linear: [K_CC  −N_C; G_C  0] [p_C; e] = [h_b − h_static,C; W]
+        (dense, |C| + 3 unknowns). Cells with p < 0 leave C; cells outside C with h < h_b join
+        it; repeat until neither happens. Robust where the semismooth Newton cycles (very
+        conforming, worn cups); cost grows as |C|³.
+        """
+        t0 = time.perf_counter()
+        st = self.settings
+        hb = st.boundary_film
+        nt, nph = self.grid.shape
+        w = np.asarray(inp.load, float)
+        w_norm = float(np.linalg.norm(w))
+        if not (w_norm > 0 and np.isfinite(w_norm)):
+            raise ValueError(f"step: load = {inp.load!r} N; must be a finite non-zero vector")
+        g = np.asarray(inp.h_static, float).ravel()
+        nrm = self.normals_flat  # (3, n)
+        if p0 is not None and np.any(np.asarray(p0) > 0):
+            active = np.asarray(p0).ravel() > 0
+        else:
+            # the cells closest to the head along the load direction
+            gap = g - (nrm.T @ (w / w_norm)) * (g.min() + 1.0)
+            active = gap <= np.quantile(gap, 0.01)
+        history: list[float] = []
+        p = np.zeros(self.n)
+        e = np.zeros(3) if e0 is None else np.asarray(e0, float)
+        it = 0
+        settled = False
+        while it < max_iterations:
+            it += 1
+            idx = np.nonzero(active)[0]
+            ii, jj = self._offset_i[idx], self._offset_j[idx]
+            k_cc = self.kernel[nt - 1 + ii[:, None] - ii[None, :],
+                               nph - 1 + jj[:, None] - jj[None, :]]
+            m = len(idx)
+            mat = np.zeros((m + 3, m + 3))
+            mat[:m, :m] = k_cc
+            mat[:m, m:] = -nrm[:, idx].T
+            mat[m:, :m] = self.area_n[:, idx]
+            rhs = np.concatenate([hb - g[idx], w])
+            try:
+                sol = np.linalg.solve(mat, rhs)
+            except np.linalg.LinAlgError:
+                sol = np.linalg.lstsq(mat, rhs, rcond=None)[0]
+            p = np.zeros(self.n)
+            p[idx] = sol[:m]
+            e = sol[m:]
+            neg = p < 0
+            if neg.any():
+                active &= ~neg
+                history.append(float(-p.min() / max(p.max(), 1e-300)))
+                continue
+            h = g - e @ nrm + self.deform(p.reshape(nt, nph)).ravel()
+            viol = (~active) & (h < hb * (1.0 - 1e-9))
+            history.append(float(max(0.0, (hb - h.min()) / hb)))
+            if not viol.any():
+                settled = True
+                break
+            # add the most violated half: adding every violated cell at once can make the
+            # removals and additions alternate on coarse meshes
+            depth = np.where(viol, hb - h, 0.0)
+            active |= viol & (depth >= 0.5 * depth.max())
+        if not settled:
+            raise ConvergenceError(
+                f"dry contact (active set) did not settle in {max_iterations} iterations",
+                history, dict(load=w, grid=f"{nt}x{nph}"))
+        pp = p.reshape(nt, nph)
+        hh = h.reshape(nt, nph)
+        load_res = float(np.linalg.norm(self.area_n @ p - w)) / w_norm
+        return StepSolution(
+            p=pp, h=np.maximum(hh, hb), deformation=self.deform(pp), e=e,
+            viscosity=np.zeros_like(pp), iterations=it, residual_history=tuple(history),
+            load_residual=load_res, h_min=float(hh.min()), h_central=float("nan"),
+            p_max=float(p.max()), contact_fraction=1.0, linear_iterations=0, matvecs=it,
+            factorizations=0, seconds=time.perf_counter() - t0)
+
     def solve_cold(self, inp: StepInput, composite_modulus: float, clearance: float,
                    dry: bool = False, startup: bool = False) -> StepSolution:
         """Solve without a previous solution.
@@ -502,15 +581,19 @@ class EHLSolver:
         With ``startup=True`` (the start of a transient cycle) the converged last step of the
         pseudo-transient continuation is returned when the steady solve itself fails.
 
-        Dry: from the Hertz guess. Lubricated: from the Hertz pressure with the centre film of
+        Dry: the active-set solve (:meth:`solve_dry`), the semismooth Newton from the Hertz
+        guess if that fails. Lubricated: from the Hertz pressure with the centre film of
         the Hamrock–Dowson estimate (never from the dry solution: the boundary-film model also
         admits the dry state with h = h_b over the whole contact, and Newton started there
         stays there; started above it, it finds the hydrodynamic film, which is the physical
         branch whenever the fluid can carry the load above h_b).
         """
         if dry:
-            p, e = self.initial_guess(inp, composite_modulus, clearance)
-            return self.solve(inp, p, e, dry=True, reuse_preconditioner=False)
+            try:
+                return self.solve_dry(inp)
+            except ConvergenceError:
+                p, e = self.initial_guess(inp, composite_modulus, clearance)
+                return self.solve(inp, p, e, dry=True, reuse_preconditioner=False)
         r = self.grid.radius
         r_x = r * (r + clearance) / clearance
         w = float(np.linalg.norm(inp.load))
@@ -529,7 +612,7 @@ class EHLSolver:
             # a non-spherical or worn cup can make the Hertz guess poor: start instead from
             # the dry contact of the actual surfaces, lifted by the estimated film
             try:
-                dry = self.solve(inp, p, e, dry=True, reuse_preconditioner=False)
+                dry = self.solve_dry(inp)
                 direction = np.asarray(inp.load, float) / w
                 return self.solve(inp, dry.p, dry.e - h_est * direction,
                                   reuse_preconditioner=False)
