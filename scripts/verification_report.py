@@ -14,7 +14,6 @@ from pathlib import Path
 from hipwear.verification import rows_to_table, run_all
 from hipwear.verification.lubrication import hd_table
 
-
 DISCUSSION = """### Reading the table
 
 * **Grid convergence.** The central film is converged to about 1 % from 96² to 192² in every
