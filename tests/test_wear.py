@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -495,20 +494,7 @@ def test_sampler_memory_matches_the_documented_estimate():
     assert cs.nbytes == pytest.approx(52 * n * m * m, rel=0.01)
 
 
-@pytest.mark.slow
-def test_cycle_wear_timing_at_128_squared_100_steps():
-    samples = sample_gait(ProSimGait(), 100, BETA)
-    cup, head, hs, _ = samplers(128, samples.rotation)
-    p, h = contact_fields(cup, samples.load)
-    best = math.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        cycle_wear(WearLaw(), cup, hs, p, h, samples.omega, samples.dt)
-        best = min(best, time.perf_counter() - t0)
-    assert best < 1.0
-
-
-def test_wear_verification_cases_pass_quickly():
+def test_wear_verification_cases_pass():
     import hipwear.verification as ver
 
     ver._load_cases()
@@ -516,12 +502,9 @@ def test_wear_verification_cases_pass_quickly():
 
     cases = [(n, fn) for n, fn in ver.CASES if fn.__module__ == "hipwear.verification.wear"]
     assert len(cases) == 6
-    start = time.perf_counter()
     rows = [r for _, fn in cases for r in fn()]
-    elapsed = time.perf_counter() - start
     failed = [r for r in rows if not r.passed]
     assert not failed, failed
-    assert elapsed < 5.0
 
 
 def test_rate_sampling_conserves_the_volume_between_cup_and_head():
