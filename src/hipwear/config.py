@@ -221,6 +221,17 @@ def _resolve_file(value: str, info: ValidationInfo) -> Path:
         raise _FieldProblem("file", value, f"not a usable file path ({exc})") from None
 
 
+def _read_checked(data: dict, info: ValidationInfo, reader) -> tuple[dict, Any]:
+    """Open and check the section's ``file`` with ``reader`` at load time (a bad file fails
+    here, naming the field); the section keeps the resolved path, not the data."""
+    resolved = _resolve_file(data["file"], info)
+    try:
+        content = reader(resolved)
+    except ConfigError as exc:
+        raise _FieldProblem("file", data["file"], str(exc)) from None
+    return {**data, "file": str(resolved)}, content
+
+
 class MeasuredShape(_Model):
     """A measured departure map (CSV, see :func:`hipwear.inputs.read_departure_map`)."""
 
@@ -232,12 +243,7 @@ class MeasuredShape(_Model):
     @classmethod
     def _check_file(cls, data: Any, info: ValidationInfo) -> Any:
         if isinstance(data, dict) and isinstance(data.get("file"), str):
-            resolved = _resolve_file(data["file"], info)
-            try:
-                read_departure_map(resolved)
-            except ConfigError as exc:
-                raise _FieldProblem("file", data["file"], str(exc)) from None
-            data = {**data, "file": str(resolved)}
+            data, _ = _read_checked(data, info, read_departure_map)
         return data
 
     def read(self) -> DepartureMap:
@@ -577,12 +583,8 @@ class CsvGait(_Model):
     @classmethod
     def _check_file(cls, data: Any, info: ValidationInfo) -> Any:
         if isinstance(data, dict) and isinstance(data.get("file"), str):
-            resolved = _resolve_file(data["file"], info)
-            try:
-                table = read_gait_csv(resolved)
-            except ConfigError as exc:
-                raise _FieldProblem("file", data["file"], str(exc)) from None
-            data = {**data, "file": str(resolved)}
+            data, table = _read_checked(data, info, read_gait_csv)
+            resolved = data["file"]
             p = data.get("period", _MISSING)
             if p is _MISSING:
                 data["period"] = table.period

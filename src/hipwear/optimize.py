@@ -72,6 +72,7 @@ from .sweep import (
     _register,
     _resolve_files,
     _short,
+    _spec_section,
     _write_json,
     case_directory,
     load_base,
@@ -310,19 +311,7 @@ def optimize_spec_from_dict(data: Mapping[str, Any], base_dir: Path | None = Non
                             ) -> OptimizeSpec:
     """Validate an optimisation specification (a TOML-like mapping); see the module notes."""
     where = _where(source)
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{where}: must be a table")
-    for k in data:
-        if k not in _TOP_KEYS:
-            raise ConfigError(f"{where}: {k} = {_short(data[k])}: unknown key at the top level; "
-                              f"allowed: {', '.join(_TOP_KEYS)}")
-    opt = data.get("optimize", {})
-    if not isinstance(opt, Mapping):
-        raise ConfigError(f"{where}: optimize = {_short(opt)}: must be a table ([optimize])")
-    for k in opt:
-        if k not in _OPT_KEYS:
-            raise ConfigError(f"{where}: optimize.{k} = {_short(opt[k])}: unknown key in "
-                              f"[optimize]; allowed: {', '.join(_OPT_KEYS)}")
+    opt = _spec_section(where, data, _TOP_KEYS, "optimize", _OPT_KEYS)
     sname = opt.get("name", name or "hipwear-optimize")
     if not isinstance(sname, str) or not sname.strip() or len(sname) > 200:
         raise ConfigError(f"{where}: optimize.name = {_short(sname)}: must be a non-empty "

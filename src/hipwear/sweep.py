@@ -235,6 +235,31 @@ def _short(v: Any) -> str:
     return r if len(r) <= 120 else r[:117] + "..."
 
 
+def _spec_section(where: str, data: Any, top_keys: tuple[str, ...], section: str,
+                  section_keys: tuple[str, ...]) -> Mapping[str, Any]:
+    """Check a spec's top-level keys and its ``[section]`` table (unknown keys named, with a
+    "did you mean" when close); return the section (empty when absent)."""
+    import difflib
+
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: must be a table")
+    for k in data:
+        if k not in top_keys:
+            raise ConfigError(f"{where}: {k} = {_short(data[k])}: unknown key at the top level; "
+                              f"allowed: {', '.join(top_keys)}")
+    table = data.get(section, {})
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{where}: {section} = {_short(table)}: must be a table "
+                          f"([{section}])")
+    for k in table:
+        if k not in section_keys:
+            close = difflib.get_close_matches(str(k), section_keys, n=1, cutoff=0.6)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise ConfigError(f"{where}: {section}.{k} = {_short(table[k])}: unknown key in "
+                              f"[{section}]; {hint}allowed: {', '.join(section_keys)}")
+    return table
+
+
 def _is_number(v: Any) -> bool:
     return isinstance(v, numbers.Real) and not isinstance(v, bool)
 
@@ -364,23 +389,7 @@ def sweep_spec_from_dict(data: Mapping[str, Any], base_dir: Path | None = None,
                          ) -> SweepSpec:
     """Validate a sweep specification (a TOML-like mapping); see the module notes."""
     where = _where(source)
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{where}: must be a table")
-    for k in data:
-        if k not in _TOP_KEYS:
-            raise ConfigError(f"{where}: {k} = {_short(data[k])}: unknown key at the top level; "
-                              f"allowed: {', '.join(_TOP_KEYS)}")
-    sweep = data.get("sweep", {})
-    if not isinstance(sweep, Mapping):
-        raise ConfigError(f"{where}: sweep = {_short(sweep)}: must be a table ([sweep])")
-    for k in sweep:
-        if k not in _SWEEP_KEYS:
-            import difflib
-
-            close = difflib.get_close_matches(str(k), _SWEEP_KEYS, n=1, cutoff=0.6)
-            hint = f"did you mean {close[0]!r}? " if close else ""
-            raise ConfigError(f"{where}: sweep.{k} = {_short(sweep[k])}: unknown key in [sweep]; "
-                              f"{hint}allowed: {', '.join(_SWEEP_KEYS)}")
+    sweep = _spec_section(where, data, _TOP_KEYS, "sweep", _SWEEP_KEYS)
     mode = sweep.get("mode", "grid")
     if mode not in _MODES:
         raise ConfigError(f"{where}: sweep.mode = {_short(mode)}: allowed: 'grid' (every "
