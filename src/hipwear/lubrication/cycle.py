@@ -9,8 +9,14 @@ the last step of the cycle before, which makes the converged cycle periodic.
 * Later cycles (and every cycle after a wear update) start each step from the solution of the
   same instant of the previous cycle: the geometry moved by nanometres, so Newton needs few
   iterations.
-* A cycle is periodic when re-running it changes the per-step minimum film (and, when given,
-  the wear per cycle) by less than the tolerance, relative.
+* A cycle is periodic when it ends in the state it started from: the film of its last step
+  (the backward-Euler state carried into the next cycle) differs from the film its first step
+  started from by less than the tolerance, relative, in every cell. The march is a contraction
+  in that state (a perturbation of the starting film decays along the cycle, by a factor of
+  about 200 over a ProSim cycle), so re-running a cycle that passes changes its per-step films,
+  minimum film and wear by less than about the tolerance; ``tests/test_cycle.py`` re-runs one
+  to check it. One cycle after a wear update is often enough, where comparing two whole
+  cycles needs at least two.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import numpy as np
 
 from .ehl import ConvergenceError, EHLSolver, StepInput, StepSolution
 
-__all__ = ["CycleSettings", "CycleResult", "run_cycle", "run_periodic_cycle"]
+__all__ = ["CycleSettings", "CycleResult", "run_cycle", "run_periodic_cycle", "state_change"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +59,7 @@ class CycleResult:
     seconds: np.ndarray
     cycles: int = 1
     periodicity_change: float = math.nan
+    h_start: np.ndarray | None = None  # (nθ, nφ) the film step 0 started from (squeeze term)
     history: tuple = field(default_factory=tuple)  # periodicity change after each cycle
 
     @property
@@ -131,6 +138,7 @@ def run_cycle(
     else:
         h_prev = previous.h[-1]
         guess = None
+    h_start = h_prev
     prev_inp: StepInput | None = None
     for k in range(n):
         inp = StepInput(load=np.asarray(load[k], float), omega=np.asarray(omega[k], float),
@@ -148,7 +156,7 @@ def run_cycle(
         prev_inp = inp
         if progress is not None:
             progress(k + 1, n)
-    return _collect(sols, dt)
+    return _collect(sols, dt, h_start=h_start)
 
 
 class _PrevStep:
@@ -176,6 +184,13 @@ def _collect(sols: list[StepSolution], dt: float, **kw) -> CycleResult:
     )
 
 
+def state_change(cyc: CycleResult) -> float:
+    """``max_i |h_end,i − h_start,i| / h_start,i``: the periodicity defect of one cycle."""
+    if cyc.h_start is None:
+        return math.inf
+    return float(np.max(np.abs(cyc.h[-1] - cyc.h_start) / cyc.h_start))
+
+
 def run_periodic_cycle(
     solver: EHLSolver,
     load: np.ndarray,
@@ -190,24 +205,25 @@ def run_periodic_cycle(
 ) -> CycleResult:
     """Repeat :func:`run_cycle` until it is periodic (DESIGN §3.7).
 
-    The change between consecutive cycles is ``max_k |Δh_min,k| / h_min,k`` and, with
-    ``cycle_wear``, also ``|Δ wear| / wear``. Raises :class:`ConvergenceError` when
-    ``max_cycles`` are not enough.
+    The change of a cycle is ``max_i |h_end,i − h_start,i| / h_start,i``: how far the film its
+    last step ends in (the state the next cycle would start from) is from the film its first
+    step started from. With ``cycle_wear``, a cycle that passes is also compared with the one
+    before it (``|Δ wear| / wear``, when there is one on the same surfaces). Raises
+    :class:`ConvergenceError` when ``max_cycles`` are not enough.
     """
     settings = settings or CycleSettings()
     history: list[float] = []
     cur = run_cycle(solver, load, omega, dt, h_static, cold, previous, settings, progress)
-    ref = previous
+    ref = None
     cycles = 1
     while True:
-        if ref is not None:
-            change = float(np.max(np.abs(cur.h_min - ref.h_min) / ref.h_min))
-            if cycle_wear is not None:
-                w0, w1 = cycle_wear(ref), cycle_wear(cur)
-                change = max(change, abs(w1 - w0) / max(abs(w0), 1e-300))
-            history.append(change)
-            if change <= settings.periodicity_tolerance:
-                break
+        change = state_change(cur)
+        if cycle_wear is not None and ref is not None:
+            w0, w1 = cycle_wear(ref), cycle_wear(cur)
+            change = max(change, abs(w1 - w0) / max(abs(w0), 1e-300))
+        history.append(change)
+        if change <= settings.periodicity_tolerance:
+            break
         if cycles >= settings.max_cycles:
             raise ConvergenceError(
                 f"the gait cycle did not become periodic in {cycles} cycles "

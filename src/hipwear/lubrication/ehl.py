@@ -80,6 +80,10 @@ class SolverSettings:
     max_iterations: int = 60
     truncation: int = 3  # radius (cells) of the truncated influence stencil in the preconditioner
     gmres_rtol: float = 1e-3
+    # inexact Newton: near convergence the linear solve need only reduce the residual by about
+    # forcing × (tolerance / residual), not by gmres_rtol (which is the tightest it is asked
+    # for); the relative tolerance is clipped to [gmres_rtol, 0.1]; 0 turns this off
+    gmres_forcing: float = 0.1
     gmres_maxiter: int = 200
     # 1: first-order upwind (default). 2: minmod-limited second-order upwind; experimental: on
     # coarse grids it can settle on the boundary-film branch (h = h_b over the whole contact)
@@ -138,11 +142,13 @@ def _cycling(history: list[float], period_max: int = 4, repeats: int = 4) -> boo
 class _Preconditioner:
     """LU of the sparse approximate Jacobian, bordered with the three load rows."""
 
-    def __init__(self, m_pp: sp.csc_matrix, e_cols: np.ndarray, g_rows: np.ndarray):
-        self.lu = spla.splu(m_pp.tocsc(), permc_spec="COLAMD")
+    def __init__(self, m_pp: sp.csr_matrix, e_cols: np.ndarray, g_rows: np.ndarray):
+        # the CSR arrays of M are the CSC arrays of Mᵀ: factorise Mᵀ, solve with trans="T"
+        mt = sp.csc_matrix((m_pp.data, m_pp.indices, m_pp.indptr), shape=m_pp.shape[::-1])
+        self.lu = spla.splu(mt, permc_spec="COLAMD")
         self.e_cols = e_cols
         self.g_rows = g_rows
-        self.x_e = self.lu.solve(e_cols)
+        self.x_e = self.lu.solve(e_cols, trans="T")
         s = -g_rows @ self.x_e
         # with few active contact rows the 3×3 Schur complement can be singular (e.g. a guess
         # without contact): the pseudo-inverse keeps the preconditioner defined
@@ -151,7 +157,7 @@ class _Preconditioner:
 
     def solve(self, r: np.ndarray) -> np.ndarray:
         n = self.n
-        z = self.lu.solve(r[:n])
+        z = self.lu.solve(r[:n], trans="T")
         y = self.s_inv @ (r[n:] - self.g_rows @ z)
         x = z - self.x_e @ y
         return np.concatenate([x, y])
@@ -181,9 +187,9 @@ class EHLSolver:
         self.area_n = (self.geom.normals * self.geom.area).reshape(3, -1)  # (3, n)
         self.normals_flat = self.geom.normals.reshape(3, -1)
         self.k_self = float(kernel[nt - 1, nph - 1])
-        self._k_local = self._truncated_kernel(self.settings.truncation + 1)
         self._offset_i, self._offset_j = self._index_offsets()
         self._precond: _Preconditioner | None = None
+        self._box_kernel = None
         self.factorizations = 0
 
     def reset(self) -> None:
@@ -196,35 +202,6 @@ class EHLSolver:
         nt, nph = self.grid.shape
         ii, jj = np.meshgrid(np.arange(nt), np.arange(nph), indexing="ij")
         return ii.ravel(), jj.ravel()
-
-    def _truncated_kernel(self, radius: int) -> sp.csr_matrix:
-        nt, nph = self.grid.shape
-        idx = np.arange(self.n).reshape(nt, nph)
-        rows, cols, vals = [], [], []
-        for di in range(-radius, radius + 1):
-            for dj in range(-radius, radius + 1):
-                i0, i1 = max(0, -di), min(nt, nt - di)
-                j0, j1 = max(0, -dj), min(nph, nph - dj)
-                r = idx[i0:i1, j0:j1]
-                c = idx[i0 + di : i1 + di, j0 + dj : j1 + dj]
-                rows.append(r.ravel())
-                cols.append(c.ravel())
-                vals.append(np.full(r.size, self.kernel[nt - 1 + di, nph - 1 + dj]))
-        return sp.csr_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-            shape=(self.n, self.n),
-        )
-
-    def _truncate(self, m: sp.csr_matrix, radius: int) -> sp.csr_matrix:
-        coo = m.tocoo()
-        oi = self._offset_i
-        oj = self._offset_j
-        keep = (np.abs(oi[coo.row] - oi[coo.col]) <= radius) & (
-            np.abs(oj[coo.row] - oj[coo.col]) <= radius
-        )
-        return sp.csr_matrix(
-            (coo.data[keep], (coo.row[keep], coo.col[keep])), shape=m.shape
-        )
 
     def speed(self, omega: np.ndarray) -> np.ndarray:
         """Sliding speed |ω × R n| at the cell centres (Eq. 7–8), m/s."""
@@ -265,21 +242,26 @@ class EHLSolver:
         return dict(h=h, d=d, eps=eps, deps=deps, eta=eta, L=lres, a=a, c=c, phi=phi, load=load)
 
     def _scales(self, inp, p, h, eps, deps, ut, up):
-        a_mat, b_mat = reynolds.jacobians(self.geom, p, h, eps, deps, ut, up, inp.dt,
-                                          self.settings.couette_scheme)
-        # diagonal of B K: Σ_k B_ik K(k − i), from the few non-zeros of each row of B
-        nt, nph = self.grid.shape
-        coo = b_mat.tocoo()
-        di = self._offset_i[coo.col] - self._offset_i[coo.row]
-        dj = self._offset_j[coo.col] - self._offset_j[coo.row]
-        bk_diag = np.bincount(
-            coo.row, weights=coo.data * self.kernel[nt - 1 + di, nph - 1 + dj], minlength=self.n
-        )
-        diag = np.abs(a_mat.diagonal() + bk_diag)
+        scheme = self.settings.couette_scheme
+        a_st, b_st = reynolds.jacobian_stencils(self.geom, p, h, eps, deps, ut, up, inp.dt,
+                                                scheme)
+        offs_b = reynolds.OFFSETS_9 if scheme == 2 else reynolds.OFFSETS_5
+        a_mat = reynolds.stencil_pattern(p.shape, reynolds.OFFSETS_5).csr(a_st)
+        b_mat = reynolds.stencil_pattern(p.shape, offs_b).csr(b_st)
+        # diagonal of B K: Σ_s B_s(i) K(s), s over the stencil offsets of B
+        bk_diag = np.tensordot(self._kernel_at(offs_b), b_st, axes=1).ravel()
+        a_diag = a_st[0].ravel()
+        diag = np.abs(a_diag + bk_diag)
         s_l = 1.0 / np.maximum(diag, 1e-300 + 1e-12 * diag.max())
         s_h = 1.0 / self.k_self
-        coupled = np.abs(bk_diag) > 1e-4 * np.abs(a_mat.diagonal())
-        return (s_l.reshape(p.shape), s_h), a_mat, b_mat, coupled
+        coupled = np.abs(bk_diag) > 1e-4 * np.abs(a_diag)
+        jac = _Jacobian(a_mat, b_mat, a_st, b_st, offs_b)
+        return (s_l.reshape(p.shape), s_h), jac, coupled
+
+    def _kernel_at(self, offsets) -> np.ndarray:
+        """Influence coefficients K(di, dj) at the given cell offsets."""
+        nt, nph = self.grid.shape
+        return np.array([self.kernel[nt - 1 + di, nph - 1 + dj] for di, dj in offsets])
 
     # --- solve -----------------------------------------------------------------------------
     def solve(
@@ -318,7 +300,7 @@ class EHLSolver:
 
         h, _ = self.film(inp, p, e)
         eps, deps, _ = self._eps(h, speed)
-        scales, a_mat, b_mat, bk = self._scales(inp, p, h, eps, deps, ut, up)
+        scales, jac, bk = self._scales(inp, p, h, eps, deps, ut, up)
         ev = self._evaluate(inp, p, e, ut, up, speed, scales)
         if dry:
             ev["a"][:] = np.inf
@@ -346,6 +328,10 @@ class EHLSolver:
             if it >= 24 and _cycling(history):
                 break  # the active set cycles: stop early, the caller may try another start
             it += 1
+            excess = max(res_p / st.pressure_tolerance, res_w / st.load_tolerance)
+            rtol = st.gmres_rtol
+            if st.gmres_forcing > 0:
+                rtol = min(0.1, max(st.gmres_rtol, st.gmres_forcing / excess))
             # active branches
             phi = ev["phi"].ravel()
             a = ev["a"].ravel()
@@ -362,7 +348,7 @@ class EHLSolver:
             nrm = self.normals_flat  # (3, n)
 
             # exact Jacobian-vector product
-            def matvec(x, a_mat=a_mat, b_mat=b_mat, s_l=s_l, rey=rey, cav=cav, nrm=nrm,
+            def matvec(x, a_mat=jac.a, b_mat=jac.b, s_l=s_l, rey=rey, cav=cav, nrm=nrm,
                        s_h=s_h):
                 nonlocal matvecs
                 matvecs += 1
@@ -380,7 +366,7 @@ class EHLSolver:
 
             precond = self._precond
             if precond is None or not reuse_preconditioner or getattr(precond, "stale", False):
-                precond = self._build_preconditioner(a_mat, bk, s_l, s_h, rey, cav, con, b_mat)
+                precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
                 self._precond = precond
             m_op = spla.LinearOperator((n + 3, n + 3), matvec=precond.solve, dtype=float)
             count = [0]
@@ -389,20 +375,20 @@ class EHLSolver:
                 count[0] += 1
 
             x, info = spla.gmres(
-                op, rhs, M=m_op, rtol=st.gmres_rtol, restart=60, maxiter=st.gmres_maxiter // 60 + 1,
+                op, rhs, M=m_op, rtol=rtol, restart=60, maxiter=st.gmres_maxiter // 60 + 1,
                 callback=cb, callback_type="pr_norm",
             )
             lin_its += count[0]
             if info != 0 or count[0] > st.refresh_after:
                 # the stored factorisation no longer fits: refresh it now (and retry if failing)
-                precond = self._build_preconditioner(a_mat, bk, s_l, s_h, rey, cav, con, b_mat)
+                precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
                 self._precond = precond
                 if info != 0:
                     count[0] = 0
                     x, info = spla.gmres(
                         op, rhs, M=m_op if False else spla.LinearOperator(
                             (n + 3, n + 3), matvec=precond.solve, dtype=float),
-                        rtol=st.gmres_rtol, restart=60, maxiter=st.gmres_maxiter // 60 + 1,
+                        rtol=rtol, restart=60, maxiter=st.gmres_maxiter // 60 + 1,
                         callback=cb, callback_type="pr_norm",
                     )
                     lin_its += count[0]
@@ -435,7 +421,7 @@ class EHLSolver:
             # refresh the Jacobian (and the scales) at the new iterate
             h = ev_new["h"]
             eps, deps = ev_new["eps"], ev_new["deps"]
-            scales, a_mat, b_mat, bk = self._scales(inp, p, h, eps, deps, ut, up)
+            scales, jac, bk = self._scales(inp, p, h, eps, deps, ut, up)
             ev = self._evaluate(inp, p, e, ut, up, speed, scales)
             if dry:
                 ev["a"][:] = np.inf
@@ -645,20 +631,48 @@ class EHLSolver:
                 "pseudo-transient continuation",
                 [h for err in (*errors, third) for h in err.history], third.inputs) from third
 
-    def _build_preconditioner(self, a_mat, coupled, s_l, s_h, rey, cav, con, b_mat):
+    def _build_preconditioner(self, jac, coupled, s_l, s_h, rey, cav, con):
         # Only rows whose film derivative matters (elastically coupled Reynolds rows) and the
         # contact rows carry the truncated influence stencil; elsewhere the 5-point operator.
+        # As a stencil on the box of radius r:
+        #   M[o] = −s_L rey (A[o] + sel Σ_s B_s K(o − s)) + cav δ_o0 + s_h con K(o)
+        # (the same entries as trunc_r(diag(−s_L rey)(A + diag(sel) B K) + …), built without
+        # sparse products), stored CSR; SuperLU factorises its transpose (CSC of the same
+        # arrays) and solves with trans="T".
         r = self.settings.truncation
-        sel_bk = sp.diags((rey & coupled).astype(float))
-        bk = self._truncate(sel_bk @ b_mat @ self._k_local, r)
-        rows_rey = sp.diags(-s_l * rey) @ (a_mat + bk)
-        rows_cav = sp.diags(cav.astype(float))
-        rows_con = self._truncate(sp.diags(s_h * con.astype(float)) @ self._k_local, r)
-        m_pp = (rows_rey + rows_cav + rows_con).tocsc()
+        shape = self.grid.shape
+        box = reynolds.box_offsets(r)
+        if self._box_kernel is None or self._box_kernel[0] != (r, jac.offsets_b):
+            k_os = np.array([[self.kernel[shape[0] - 1 + oi - si, shape[1] - 1 + oj - sj]
+                              for (si, sj) in jac.offsets_b] for (oi, oj) in box])
+            self._box_kernel = ((r, jac.offsets_b), k_os, self._kernel_at(box))
+        _, k_os, k_o = self._box_kernel
+        sel = (rey & coupled).reshape(shape)
+        nb = len(jac.offsets_b)
+        coef = (k_os @ (jac.b_st * sel).reshape(nb, -1)).reshape(len(box), *shape)
+        for k, o in enumerate(reynolds.OFFSETS_5):
+            coef[box.index(o)] += jac.a_st[k]
+        coef *= (-s_l * rey).reshape(shape)
+        coef[0] += cav.reshape(shape)
+        coef += k_o[:, None, None] * (s_h * con).reshape(shape)
+        m_pp = reynolds.stencil_pattern(shape, box).csr(coef)
+        m_pp.eliminate_zeros()  # uncoupled and cavitated rows: keep the factorisation sparse
         # e columns: ∂h/∂e = −n
         nrm = self.normals_flat.T  # (n, 3)
-        e_rey = (s_l * rey)[:, None] * (b_mat @ nrm)
+        e_rey = (s_l * rey)[:, None] * (jac.b @ nrm)
         e_con = -s_h * con[:, None] * nrm
         e_cols = e_rey + e_con
         self.factorizations += 1
         return _Preconditioner(m_pp, e_cols, self.area_n)
+
+
+@dataclass(frozen=True, eq=False)
+class _Jacobian:
+    """The Reynolds Jacobians of one iterate: CSR for products, stencils for the
+    preconditioner."""
+
+    a: sp.csr_matrix
+    b: sp.csr_matrix
+    a_st: np.ndarray
+    b_st: np.ndarray
+    offsets_b: tuple

@@ -32,7 +32,11 @@ import scipy.sparse as sp
 
 from ..grid import SphereGrid
 
-__all__ = ["FaceGeometry", "face_geometry", "velocity_fluxes", "residual", "jacobians"]
+__all__ = [
+    "FaceGeometry", "face_geometry", "velocity_fluxes", "residual", "jacobians",
+    "jacobian_stencils", "StencilPattern", "stencil_pattern", "box_offsets",
+    "OFFSETS_5", "OFFSETS_9",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,6 +199,162 @@ def residual(
     return out
 
 
+# --------------------------------------------------------------------------------------
+# Jacobians in stencil form
+# --------------------------------------------------------------------------------------
+OFFSETS_5 = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
+OFFSETS_9 = OFFSETS_5 + ((2, 0), (-2, 0), (0, 2), (0, -2))
+
+
+def box_offsets(radius: int) -> tuple:
+    """All offsets ``(di, dj)`` with ``max(|di|, |dj|) <= radius``, the centre first."""
+    out = [(0, 0)]
+    out += [(di, dj) for di in range(-radius, radius + 1) for dj in range(-radius, radius + 1)
+            if (di, dj) != (0, 0)]
+    return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class StencilPattern:
+    """The CSR pattern of a constant-offset stencil on an (nθ, nφ) mesh, built once.
+
+    A stencil is an array ``coef`` of shape ``(len(offsets), nθ, nφ)``: ``coef[k, i, j]`` is the
+    matrix entry of row ``(i, j)`` and column ``(i + di_k, j + dj_k)``. Entries whose column
+    falls off the mesh are not part of the matrix (they must be zero). :meth:`csr` turns a
+    stencil into a CSR matrix by one gather, with no sorting or duplicate summation.
+    """
+
+    shape: tuple
+    offsets: tuple
+    indptr: np.ndarray = field(repr=False)
+    indices: np.ndarray = field(repr=False)
+    gather: np.ndarray = field(repr=False)
+
+    @classmethod
+    def build(cls, shape: tuple, offsets: tuple) -> StencilPattern:
+        nt, nph = shape
+        n = nt * nph
+        ii, jj = np.meshgrid(np.arange(nt), np.arange(nph), indexing="ij")
+        rows, cols, src = [], [], []
+        for k, (di, dj) in enumerate(offsets):
+            ok = (ii + di >= 0) & (ii + di < nt) & (jj + dj >= 0) & (jj + dj < nph)
+            r = (ii * nph + jj)[ok]
+            rows.append(r)
+            cols.append(((ii + di) * nph + jj + dj)[ok])
+            src.append(k * n + r)
+        rows, cols, src = (np.concatenate(x) for x in (rows, cols, src))
+        order = np.lexsort((cols, rows))
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
+        return cls(tuple(shape), tuple(offsets), indptr.astype(np.int32),
+                   cols[order].astype(np.int32), src[order])
+
+    def slot(self, offset: tuple) -> int:
+        return self.offsets.index(offset)
+
+    def csr(self, coef: np.ndarray) -> sp.csr_matrix:
+        n = self.shape[0] * self.shape[1]
+        # copies of the index arrays: in-place methods of the result (eliminate_zeros, …)
+        # must not change the shared pattern
+        m = sp.csr_matrix((coef.reshape(-1)[self.gather], self.indices.copy(),
+                           self.indptr.copy()), shape=(n, n))
+        m.has_sorted_indices = True
+        return m
+
+
+def jacobian_stencils(
+    geom: FaceGeometry,
+    p: np.ndarray,
+    h: np.ndarray,
+    eps: np.ndarray,
+    deps_dh: np.ndarray,
+    u_theta: np.ndarray,
+    u_phi: np.ndarray,
+    dt: float,
+    scheme: int = 2,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``A = ∂L/∂p`` on :data:`OFFSETS_5` and ``B = ∂L/∂h`` on :data:`OFFSETS_5` (scheme 1) or
+    :data:`OFFSETS_9` (scheme 2), as stencils (see :class:`StencilPattern`).
+
+    ``deps_dh`` is dε/dh for ε = h³/η(γ̇(h)) (includes the shear-thinning term). Built with
+    whole-array slices: the face terms of :func:`residual` differentiated one by one.
+    """
+    offsets = OFFSETS_9 if scheme == 2 else OFFSETS_5
+    slot = {o: k for k, o in enumerate(offsets)}
+    C, N, S, E, W = (slot[o] for o in OFFSETS_5)
+    nt, nph = p.shape
+    c_t, c_p, c_r0, c_r1 = _conductances(geom, eps)
+    a = np.zeros((5, nt, nph))
+    # --- A: Poiseuille operator -------------------------------------------------------------
+    a[N, :-1] += c_t
+    a[C, :-1] -= c_t
+    a[S, 1:] += c_t
+    a[C, 1:] -= c_t
+    a[E, :, :-1] += c_p
+    a[C, :, :-1] -= c_p
+    a[W, :, 1:] += c_p
+    a[C, :, 1:] -= c_p
+    a[C, :, 0] -= c_r0
+    a[C, :, -1] -= c_r1
+    a[C, 0, :] -= eps[0, :] * geom.g_trim[0]
+    a[C, -1, :] -= eps[-1, :] * geom.g_trim[1]
+
+    # --- B: derivative with respect to the film ---------------------------------------------
+    b = np.zeros((len(offsets), nt, nph))
+    # Poiseuille coefficients: ∂/∂h_k of C_f (p_nb − p_i), C_f = ½(ε_P + ε_N) g
+    dp_t = (p[1:, :] - p[:-1, :]) * 0.5 * geom.g_theta[:, None]
+    b[C, :-1] += dp_t * deps_dh[:-1]
+    b[N, :-1] += dp_t * deps_dh[1:]
+    b[S, 1:] -= dp_t * deps_dh[:-1]
+    b[C, 1:] -= dp_t * deps_dh[1:]
+    dp_p = (p[:, 1:] - p[:, :-1]) * 0.5 * geom.g_phi[:, None]
+    b[C, :, :-1] += dp_p * deps_dh[:, :-1]
+    b[E, :, :-1] += dp_p * deps_dh[:, 1:]
+    b[W, :, 1:] -= dp_p * deps_dh[:, :-1]
+    b[C, :, 1:] -= dp_p * deps_dh[:, 1:]
+    b[C, :, 0] -= geom.g_rim * deps_dh[:, 0] * p[:, 0]
+    b[C, :, -1] -= geom.g_rim * deps_dh[:, -1] * p[:, -1]
+    b[C, 0, :] -= geom.g_trim[0] * deps_dh[0, :] * p[0, :]
+    b[C, -1, :] -= geom.g_trim[1] * deps_dh[-1, :] * p[-1, :]
+    # Couette: −6 (±U_f) times the weights of the upwind cells in the face film. A face f
+    # lies between cells f (row "lo") and f + 1 (row "hi"); a stencil cell at index i along the
+    # axis is offset d = i − f from lo and d − 1 from hi.
+    for axis, uf in ((0, u_theta[1:-1]), (1, u_phi[:, 1:-1])):
+        f = np.arange(uf.shape[axis])
+        f = f[:, None] if axis == 0 else f[None, :]
+        lo = (slice(None), slice(0, -1)) if axis == 1 else (slice(0, -1), slice(None))
+        hi = (slice(None), slice(1, None)) if axis == 1 else (slice(1, None), slice(None))
+        for cells, w in _upwind_stencil(h, uf, axis, scheme):
+            d = cells - f
+            val = -6.0 * uf * w
+            for dd in (-1, 0, 1, 2):
+                sel = (d == dd) & (w != 0)
+                if not sel.any():
+                    continue
+                v = np.where(sel, val, 0.0)
+                o_lo = (dd, 0) if axis == 0 else (0, dd)
+                o_hi = (dd - 1, 0) if axis == 0 else (0, dd - 1)
+                b[(slot[o_lo], *lo)] += v
+                b[(slot[o_hi], *hi)] -= v
+    b[C, :, 0] += 6.0 * u_phi[:, 0]
+    b[C, :, -1] -= 6.0 * u_phi[:, -1]
+    b[C, 0, :] += 6.0 * u_theta[0, :]
+    b[C, -1, :] -= 6.0 * u_theta[-1, :]
+    if np.isfinite(dt):
+        b[C] -= 12.0 * geom.area / dt
+    return a, b
+
+
+_PATTERNS: dict = {}
+
+
+def stencil_pattern(shape: tuple, offsets: tuple) -> StencilPattern:
+    """A cached :class:`StencilPattern` (one per mesh shape and offset set)."""
+    key = (tuple(shape), tuple(offsets))
+    if key not in _PATTERNS:
+        _PATTERNS[key] = StencilPattern.build(*key)
+    return _PATTERNS[key]
+
+
 def jacobians(
     geom: FaceGeometry,
     p: np.ndarray,
@@ -206,71 +366,9 @@ def jacobians(
     dt: float,
     scheme: int = 2,
 ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-    """Sparse ``A = ∂L/∂p`` (at fixed film) and ``B = ∂L/∂h`` (5-point stencils, CSR).
-
-    ``deps_dh`` is dε/dh for ε = h³/η(γ̇(h)) (includes the shear-thinning term).
-    """
-    nt, nph = p.shape
-    n = nt * nph
-    idx = np.arange(n).reshape(nt, nph)
-    c_t, c_p, c_r0, c_r1 = _conductances(geom, eps)
-    rows, cols, vals = [], [], []
-
-    def add(r, c, v):
-        rows.append(r.ravel())
-        cols.append(c.ravel())
-        vals.append(np.broadcast_to(v, r.shape).ravel())
-
-    # --- A: Poiseuille operator -------------------------------------------------------------
-    lo, hi = idx[:-1, :], idx[1:, :]
-    add(lo, hi, c_t)
-    add(lo, lo, -c_t)
-    add(hi, lo, c_t)
-    add(hi, hi, -c_t)
-    le, ri = idx[:, :-1], idx[:, 1:]
-    add(le, ri, c_p)
-    add(le, le, -c_p)
-    add(ri, le, c_p)
-    add(ri, ri, -c_p)
-    add(idx[:, 0], idx[:, 0], -c_r0)
-    add(idx[:, -1], idx[:, -1], -c_r1)
-    add(idx[0, :], idx[0, :], -eps[0, :] * geom.g_trim[0])
-    add(idx[-1, :], idx[-1, :], -eps[-1, :] * geom.g_trim[1])
-    a_mat = sp.csr_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
-    )
-
-    # --- B: derivative with respect to the film ---------------------------------------------
-    rows, cols, vals = [], [], []
-    # Poiseuille coefficients: ∂/∂h_k of C_f (p_nb − p_i), C_f = ½(ε_P + ε_N) g
-    dp_t = (p[1:, :] - p[:-1, :]) * 0.5 * geom.g_theta[:, None]
-    for k_cells, de in ((lo, deps_dh[:-1, :]), (hi, deps_dh[1:, :])):
-        add(lo, k_cells, dp_t * de)
-        add(hi, k_cells, -dp_t * de)
-    dp_p = (p[:, 1:] - p[:, :-1]) * 0.5 * geom.g_phi[:, None]
-    for k_cells, de in ((le, deps_dh[:, :-1]), (ri, deps_dh[:, 1:])):
-        add(le, k_cells, dp_p * de)
-        add(ri, k_cells, -dp_p * de)
-    add(idx[:, 0], idx[:, 0], -geom.g_rim * deps_dh[:, 0] * p[:, 0])
-    add(idx[:, -1], idx[:, -1], -geom.g_rim * deps_dh[:, -1] * p[:, -1])
-    add(idx[0, :], idx[0, :], -geom.g_trim[0] * deps_dh[0, :] * p[0, :])
-    add(idx[-1, :], idx[-1, :], -geom.g_trim[1] * deps_dh[-1, :] * p[-1, :])
-    # Couette: −6 (±U_f) times the weights of the upwind cells in the face film
-    ut = u_theta[1:-1]
-    for cells, w in _face_weights(idx, h, ut, 0, scheme):
-        add(lo, cells, -6.0 * ut * w)
-        add(hi, cells, 6.0 * ut * w)
-    upf = u_phi[:, 1:-1]
-    for cells, w in _face_weights(idx, h, upf, 1, scheme):
-        add(le, cells, -6.0 * upf * w)
-        add(ri, cells, 6.0 * upf * w)
-    add(idx[:, 0], idx[:, 0], 6.0 * u_phi[:, 0])
-    add(idx[:, -1], idx[:, -1], -6.0 * u_phi[:, -1])
-    add(idx[0, :], idx[0, :], 6.0 * u_theta[0, :])
-    add(idx[-1, :], idx[-1, :], -6.0 * u_theta[-1, :])
-    if np.isfinite(dt):
-        add(idx, idx, -12.0 * geom.area / dt)
-    b_mat = sp.csr_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
-    )
-    return a_mat, b_mat
+    """Sparse ``A = ∂L/∂p`` (at fixed film) and ``B = ∂L/∂h`` (CSR), from
+    :func:`jacobian_stencils`."""
+    a, b = jacobian_stencils(geom, p, h, eps, deps_dh, u_theta, u_phi, dt, scheme)
+    offs_b = OFFSETS_9 if scheme == 2 else OFFSETS_5
+    return (stencil_pattern(p.shape, OFFSETS_5).csr(a),
+            stencil_pattern(p.shape, offs_b).csr(b))

@@ -1,0 +1,69 @@
+"""The transient cycle's periodicity test (DESIGN §3.7): a cycle that passes it is periodic."""
+
+import numpy as np
+import pytest
+
+from hipwear.config import scenario_from_dict
+from hipwear.lubrication.cycle import (
+    CycleSettings,
+    run_cycle,
+    run_periodic_cycle,
+    state_change,
+)
+from hipwear.lubrication.ehl import ConvergenceError
+from hipwear.model import build_model
+from hipwear.wear import WearLaw, wear_depth
+
+SMALL = {"name": "small-cycle",
+         "numerics": {"n_theta": 24, "n_phi": 24, "steps_per_cycle": 16}}
+TOL = 1e-3
+
+
+@pytest.fixture(scope="module")
+def periodic():
+    model = build_model(scenario_from_dict(SMALL))
+    s = model.samples
+    cyc = run_periodic_cycle(model.solver, s.load, s.omega, s.dt, model.h_static(), model.cold,
+                             settings=CycleSettings(periodicity_tolerance=TOL))
+    return model, cyc
+
+
+def _cycle_wear(model, cyc):
+    """Cup wear volume of one cycle (Eq. 6, 9, 11), lubricated law of the scenario."""
+    w = model.scenario.wear
+    law = WearLaw(w.wear_coefficient, w.exponent, w.roughness, w.lambda_cutoff)
+    s = model.samples
+    depth = sum(wear_depth(law, cyc.p[k], model.solver.speed(s.omega[k]), cyc.h[k], s.dt)
+                for k in range(cyc.n_steps))
+    return float(np.sum(depth * model.grid.cell_areas()))
+
+
+def test_cold_cycle_is_not_periodic_after_one_cycle():
+    model = build_model(scenario_from_dict(SMALL))
+    s = model.samples
+    with pytest.raises(ConvergenceError, match="did not become periodic in 1 cycles"):
+        run_periodic_cycle(model.solver, s.load, s.omega, s.dt, model.h_static(), model.cold,
+                           settings=CycleSettings(periodicity_tolerance=TOL, max_cycles=1))
+
+
+def test_state_change_is_end_film_against_start_film(periodic):
+    _, cyc = periodic
+    expected = np.max(np.abs(cyc.h[-1] - cyc.h_start) / cyc.h_start)
+    assert state_change(cyc) == pytest.approx(expected, rel=1e-15)
+    assert cyc.periodicity_change == state_change(cyc) <= TOL
+    assert cyc.cycles >= 2  # the start-up (steady state) is not the periodic state
+
+
+def test_rerunning_a_periodic_cycle_changes_films_and_wear_by_less_than_the_tolerance(periodic):
+    """The criterion bounds the periodicity error: re-run the cycle from its own end state and
+    compare every step's film, the minimum films and the cycle's wear."""
+    model, cyc = periodic
+    s = model.samples
+    again = run_cycle(model.solver, s.load, s.omega, s.dt, model.h_static(), model.cold,
+                      previous=cyc)
+    contact = cyc.p > 0
+    dh = np.abs(again.h - cyc.h)[contact] / cyc.h[contact]
+    assert dh.max() <= TOL
+    assert np.max(np.abs(again.h_min - cyc.h_min) / cyc.h_min) <= TOL
+    w0, w1 = _cycle_wear(model, cyc), _cycle_wear(model, again)
+    assert w0 > 0 and abs(w1 - w0) / w0 <= TOL
