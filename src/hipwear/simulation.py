@@ -62,6 +62,11 @@ class SimulationState:
     warm_p: np.ndarray | None = None  # last cycle's per-step pressure (warm start)
     warm_e: np.ndarray | None = None
     warm_h: np.ndarray | None = None
+    # the same of the update before: the warm start is extrapolated from the two (see
+    # Simulation._lubricated_cycle)
+    warm_prev_p: np.ndarray | None = None
+    warm_prev_e: np.ndarray | None = None
+    warm_prev_h: np.ndarray | None = None
     first_cycle: dict | None = None  # per-step wear and section means of the first cycle
     last_cycle: dict | None = None
     seconds: float = 0.0
@@ -133,6 +138,18 @@ class Simulation:
         prev = None
         if state.warm_p is not None:
             prev = _WarmCycle(state.warm_p, state.warm_e, state.warm_h)
+            k = state.updates_done
+            if state.warm_prev_p is not None and k >= 2:
+                # the surfaces change by about the same from update to update: extrapolate the
+                # last two cycles' per-step solutions linearly in the worn cycles, so that the
+                # first cycle starts near its periodic state (its start film is the squeeze
+                # term's state; one cycle fewer per update where it passes the test)
+                r = self.schedule[k - 1] / self.schedule[k - 2]
+                prev = _WarmCycle(
+                    np.maximum(state.warm_p + r * (state.warm_p - state.warm_prev_p), 0.0),
+                    state.warm_e + r * (state.warm_e - state.warm_prev_e),
+                    np.maximum(state.warm_h + r * (state.warm_h - state.warm_prev_h),
+                               0.5 * state.warm_h))
         m.solver.reset()
         cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold, prev,
                                  cycle_settings(m.scenario))
@@ -231,7 +248,9 @@ class Simulation:
             maps_cup += (w_cup.copy(),)
             maps_head += (w_head.copy(),)
             map_updates += (k + 1,)
-        warm = dict(warm_p=cyc.p, warm_e=cyc.e, warm_h=getattr(cyc, "h", None))
+        warm = dict(warm_p=cyc.p, warm_e=cyc.e, warm_h=getattr(cyc, "h", None),
+                    warm_prev_p=state.warm_p, warm_prev_e=state.warm_e,
+                    warm_prev_h=state.warm_h)
         seconds = time.perf_counter() - t0
         rec["seconds"] = seconds
         return replace(
@@ -276,7 +295,8 @@ class _DryCycle:
 
 
 # --- checkpoints ---------------------------------------------------------------------------------
-_ARRAYS = ("w_cup", "w_head", "warm_p", "warm_e", "warm_h")
+_ARRAYS = ("w_cup", "w_head", "warm_p", "warm_e", "warm_h", "warm_prev_p", "warm_prev_e",
+           "warm_prev_h")
 
 
 def save_checkpoint(state: SimulationState, path: str | Path, scenario_hash: str) -> Path:
@@ -340,6 +360,8 @@ def load_checkpoint(path: str | Path, scenario_hash: str | None = None) -> Simul
         maps_head=tuple(data[f"map_head_{i}"] for i in range(n_maps)),
         map_updates=tuple(meta["map_updates"]),
         warm_p=data.get("warm_p"), warm_e=data.get("warm_e"), warm_h=data.get("warm_h"),
+        warm_prev_p=data.get("warm_prev_p"), warm_prev_e=data.get("warm_prev_e"),
+        warm_prev_h=data.get("warm_prev_h"),
         first_cycle=cycles["first_cycle"], last_cycle=cycles["last_cycle"],
         seconds=float(meta.get("seconds", 0.0)),
     )
