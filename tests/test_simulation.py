@@ -57,6 +57,7 @@ def test_checkpoint_round_trip_and_wrong_scenario(tmp_path, tiny_run):
     back = load_checkpoint(path, scenario_hash(sc))
     assert back.updates_done == st.updates_done and back.records == st.records
     assert np.array_equal(back.w_cup, st.w_cup) and np.array_equal(back.warm_p, st.warm_p)
+    assert st.warm_prev_p is not None and np.array_equal(back.warm_prev_h, st.warm_prev_h)
     with pytest.raises(CheckpointError, match="another scenario"):
         load_checkpoint(path, "0" * 64)
     (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 truncated")

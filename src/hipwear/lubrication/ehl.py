@@ -78,7 +78,10 @@ class SolverSettings:
     pressure_tolerance: float = 1e-6  # max |Φ| / p_ref
     load_tolerance: float = 1e-4  # |Σ p n A − W| / |W|
     max_iterations: int = 60
-    truncation: int = 3  # radius (cells) of the truncated influence stencil in the preconditioner
+    # radius (cells) of the truncated influence stencil in the preconditioner, ≥ 1. Measured
+    # on the ProSim cycle at 64²: radii 1–4 need the same GMRES iterations (what they miss is
+    # the elastic far field), and radius 1 factorises and solves fastest
+    truncation: int = 1
     gmres_rtol: float = 1e-3
     # inexact Newton: near convergence the linear solve need only reduce the residual by about
     # forcing × (tolerance / residual), not by gmres_rtol (which is the tightest it is asked
