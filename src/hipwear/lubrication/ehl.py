@@ -92,7 +92,7 @@ class SolverSettings:
     # coarse grids it can settle on the boundary-film branch (h = h_b over the whole contact)
     couette_scheme: int = 1
     # refactorise the stored preconditioner when GMRES needed more than this many iterations
-    refresh_after: int = 12
+    refresh_after: int = 20
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,7 +148,9 @@ class _Preconditioner:
     def __init__(self, m_pp: sp.csr_matrix, e_cols: np.ndarray, g_rows: np.ndarray):
         # the CSR arrays of M are the CSC arrays of Mᵀ: factorise Mᵀ, solve with trans="T"
         mt = sp.csc_matrix((m_pp.data, m_pp.indices, m_pp.indptr), shape=m_pp.shape[::-1])
-        self.lu = spla.splu(mt, permc_spec="COLAMD")
+        # minimum degree on Mᵀ + M: the pattern is structurally symmetric; 40 % less fill than
+        # COLAMD at 128² (measured), so cheaper factorisations and solves
+        self.lu = spla.splu(mt, permc_spec="MMD_AT_PLUS_A")
         self.e_cols = e_cols
         self.g_rows = g_rows
         self.x_e = self.lu.solve(e_cols, trans="T")
