@@ -258,6 +258,34 @@ def prosim_cycle_invariants(n: int = 32, steps: int = 20):
     return model, cyc
 
 
+def _rerun_rows(model, cyc) -> list[Row]:
+    """DESIGN §3.7's definition of periodic: re-running the cycle changes h_min and the wear
+    per cycle by less than the tolerance. The cycle's own test (end state = start state) is
+    checked here against that definition by re-running it once."""
+    from ..lubrication.cycle import run_cycle
+    from ..wear import WearLaw, wear_depth
+
+    s = model.samples
+    again = run_cycle(model.solver, s.load, s.omega, s.dt, model.h_static(), model.cold,
+                      previous=cyc)
+    w = model.scenario.wear
+    law = WearLaw(w.wear_coefficient, w.exponent, w.roughness, w.lambda_cutoff)
+    area = model.grid.cell_areas()
+
+    def volume(c):
+        return float(sum(np.sum(wear_depth(law, c.p[k], model.solver.speed(s.omega[k]), c.h[k],
+                                           s.dt) * area) for k in range(c.n_steps)))
+
+    tol = model.scenario.numerics.periodicity_tolerance
+    v0, v1 = volume(cyc), volume(again)
+    return [
+        Row.check("ProSim cycle", "re-run: max_k |Δh_min,k|/h_min,k",
+                  float(np.max(np.abs(again.h_min - cyc.h_min) / cyc.h_min)), tol),
+        Row.check("ProSim cycle", "re-run: |Δ cup wear per cycle| / wear",
+                  abs(v1 - v0) / max(v0, 1e-300), tol),
+    ]
+
+
 @register("invariants of a ProSim cycle")
 def case_cycle_invariants() -> list[Row]:
     model, cyc = prosim_cycle_invariants()
@@ -273,8 +301,9 @@ def case_cycle_invariants() -> list[Row]:
                   float(max(0.0, (hb - cyc.h.min()) / hb)),
                   2.0 * model.scenario.numerics.pressure_tolerance * float(cyc.p_max.max())
                   * model.solver.k_self / hb),
-        Row.check("ProSim cycle", "periodicity change of h_min (last cycle)",
+        Row.check("ProSim cycle", "periodicity defect max|h_end − h_start|/h_start (last cycle)",
                   float(cyc.periodicity_change), model.scenario.numerics.periodicity_tolerance),
+        *_rerun_rows(model, cyc),
         Row.check("ProSim cycle", "non-finite values in p and h", float(
             np.count_nonzero(~np.isfinite(cyc.p)) + np.count_nonzero(~np.isfinite(cyc.h))), 0.0),
     ]
