@@ -1,11 +1,13 @@
 """Wall time of a 2 Mc wear run (paper numerics: 100 steps, 25 000 cycles per update, 80 updates)
-at a given mesh, measured over the first updates and extrapolated, in seconds and in work units.
+at a given mesh, in seconds and in work units.
 
-    python benchmarks/bench_run.py [--sizes 64,128] [--updates 3] [--json FILE]
+    python benchmarks/bench_run.py [--sizes 64,128] [--updates 6] [--json FILE]
 
-The first update includes the cold start-up (several cycles to periodicity); later updates are
-warm-started. The extrapolation is first update + (80 − 1) × mean of the later ones, so it
-assumes later updates keep costing what the measured ones did. Goal (issue 4): under 4 minutes
+``--updates 0`` runs all 80 updates and reports the measured wall time. With fewer, the run is
+extrapolated as build + measured updates + the remaining updates × the mean of the last three
+measured ones (the first updates include the cold start-up and the extra cycles before the
+warm start can be extrapolated, so they are not representative; later updates of the steady
+phase are often cheaper still, so the extrapolation errs high). Goal (issue 4): under 4 minutes
 at 128² and under 15 minutes at 256² on this 2-core machine.
 """
 
@@ -32,32 +34,37 @@ def bench(n: int, updates: int) -> dict:
     t_build = time.perf_counter() - t0
     st = sim.initial_state()
     times = []
-    for _ in range(updates):
+    todo = sim.n_updates if updates <= 0 else min(updates, sim.n_updates)
+    for _ in range(todo):
         t = time.perf_counter()
         st = sim.step(st)
         times.append(time.perf_counter() - t)
-    later = times[1:] or times
-    total = t_build + times[0] + (sim.n_updates - 1) * sum(later) / len(later)
+    tail = times[-3:]
+    measured = todo == sim.n_updates
+    total = t_build + sum(times) + (sim.n_updates - todo) * sum(tail) / len(tail)
     return {"n": n, "work_unit_s": wu, "build_s": t_build, "update_s": times,
             "cycles_to_periodic": [r["cycles_to_periodic"] for r in st.records],
-            "extrapolated_run_s": total, "extrapolated_run_wu": total / wu,
-            "n_updates": sim.n_updates}
+            "measured": measured, "run_s": total, "run_wu": total / wu,
+            "n_updates": sim.n_updates, "updates_run": todo}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", default="64,128")
-    ap.add_argument("--updates", type=int, default=3)
+    ap.add_argument("--updates", type=int, default=6, help="updates to run; 0 = all")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     rows = []
     for n in (int(x) for x in a.sizes.split(",")):
         r = bench(n, a.updates)
         rows.append(r)
-        ups = ", ".join(f"{t:.1f}" for t in r["update_s"])
-        print(f"{n}²: WU {r['work_unit_s'] * 1e3:.3f} ms; updates [{ups}] s "
-              f"(cycles {r['cycles_to_periodic']}); 2 Mc run ≈ {r['extrapolated_run_s'] / 60:.1f} "
-              f"min = {r['extrapolated_run_wu']:.3g} WU", flush=True)
+        ups = ", ".join(f"{t:.1f}" for t in r["update_s"][:8])
+        more = ", …" if len(r["update_s"]) > 8 else ""
+        cyc = r["cycles_to_periodic"]
+        how = "measured" if r["measured"] else f"extrapolated from {r['updates_run']} updates"
+        print(f"{n}²: WU {r['work_unit_s'] * 1e3:.3f} ms; updates [{ups}{more}] s; cycles per "
+              f"update: mean {sum(cyc) / len(cyc):.2f} (first {cyc[:6]}); 2 Mc run "
+              f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU ({how})", flush=True)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)
