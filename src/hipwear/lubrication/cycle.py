@@ -13,10 +13,11 @@ the last step of the cycle before, which makes the converged cycle periodic.
   (the backward-Euler state carried into the next cycle) differs from the film its first step
   started from by less than the tolerance, relative, in every cell. The march is a contraction
   in that state (a perturbation of the starting film decays along the cycle, by a factor of
-  about 200 over a ProSim cycle), so re-running a cycle that passes changes its per-step films,
-  minimum film and wear by less than about the tolerance; ``tests/test_cycle.py`` re-runs one
-  to check it. One cycle after a wear update is often enough, where comparing two whole
-  cycles needs at least two.
+  100–3000 over a ProSim cycle, measured), so re-running a cycle that passes changes its
+  per-step films, minimum film and wear by less than about the tolerance;
+  ``tests/test_cycle.py`` and ``hipwear verify`` re-run one to check it. A single cycle can
+  pass, where comparing two whole cycles needs at least two; after a wear update two are
+  typical.
 """
 
 from __future__ import annotations
@@ -207,8 +208,8 @@ def run_periodic_cycle(
 
     The change of a cycle is ``max_i |h_end,i − h_start,i| / h_start,i``: how far the film its
     last step ends in (the state the next cycle would start from) is from the film its first
-    step started from. With ``cycle_wear``, a cycle that passes is also compared with the one
-    before it (``|Δ wear| / wear``, when there is one on the same surfaces). Raises
+    step started from. With ``cycle_wear``, every cycle after the first is also compared with
+    the one before it on the same surfaces (``|Δ wear| / wear``). Raises
     :class:`ConvergenceError` when ``max_cycles`` are not enough.
     """
     settings = settings or CycleSettings()

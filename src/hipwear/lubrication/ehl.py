@@ -16,10 +16,12 @@ not change the solution.
 The problem is solved by a semismooth (active-set) Newton method. Each Newton system is solved
 by GMRES with the exact Jacobian–vector product (one DC-FFT deformation evaluation per product)
 and a sparse preconditioner: the Reynolds rows use ``A + trunc(B K)`` (the product of the film
-derivative with the influence coefficients, truncated to a few cells: it decays like 1/r² where
-K decays like 1/r), the contact rows ``trunc(K)``, and the three load rows are eliminated by a
-Schur complement. The factorised preconditioner is kept and reused while it keeps working,
-which is what makes warm-started steps cheap.
+derivative with the influence coefficients, truncated to the neighbouring cells), the contact
+rows ``trunc(K)``, and the three load rows are eliminated by a Schur complement. Both are
+assembled as stencils on a CSR pattern built once per mesh (:mod:`.reynolds`). The factorised
+preconditioner is kept and reused while it keeps working, which is what makes warm-started
+steps cheap. Near convergence GMRES is asked only for what the Newton step needs (inexact
+Newton forcing).
 """
 
 from __future__ import annotations
