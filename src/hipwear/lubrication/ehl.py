@@ -429,10 +429,11 @@ class EHLSolver:
             h = ev_new["h"]
             eps, deps = ev_new["eps"], ev_new["deps"]
             scales, jac, bk = self._scales(inp, p, h, eps, deps, ut, up)
-            ev = self._evaluate(inp, p, e, ut, up, speed, scales)
-            if dry:
-                ev["a"][:] = np.inf
-                ev["phi"] = np.minimum(p, ev["c"])
+            # the accepted trial's film and Reynolds residual stand; only the scaling of the
+            # Reynolds branch changes (no second deformation evaluation)
+            ev = dict(ev_new)
+            ev["a"] = np.inf * np.ones_like(p) if dry else -scales[0] * ev_new["L"]
+            ev["phi"] = np.minimum(np.minimum(ev["a"], p), ev["c"])
 
         if not converged:
             raise ConvergenceError(
