@@ -96,7 +96,7 @@ def test_quick_preset_differs_only_in_numerics():
     assert p == q
     n = preset("quick").numerics
     assert (n.n_theta, n.n_phi, n.steps_per_cycle) == (48, 48, 32)
-    assert n.total_cycles == 2_000_000 and n.n_updates == 20
+    assert n.total_cycles == 2_000_000 and n.n_updates == 80
 
 
 def test_unknown_preset_lists_the_allowed():
