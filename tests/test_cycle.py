@@ -67,3 +67,32 @@ def test_rerunning_a_periodic_cycle_changes_films_and_wear_by_less_than_the_tole
     assert np.max(np.abs(again.h_min - cyc.h_min) / cyc.h_min) <= TOL
     w0, w1 = _cycle_wear(model, cyc), _cycle_wear(model, again)
     assert w0 > 0 and abs(w1 - w0) / w0 <= TOL
+
+
+def test_step_preconditioners_change_cost_not_solution(periodic):
+    """One stored factorisation per instant (SolverSettings.step_preconditioners): a re-run of
+    the cycle on surfaces 1 nm apart needs no new factorisation and fewer Krylov products per
+    step than chaining the last factorisation through the cycle, and gives the same films to
+    the solver's tolerance (pressure residual 1e-6 of p_ref: films agree to ~1e-6, relative)."""
+    import dataclasses
+
+    model, cyc = periodic
+    s = model.samples
+    h_static = model.h_static() + 1e-9
+    out = {}
+    for on in (False, True):
+        solver = model.solver
+        solver.settings = dataclasses.replace(solver.settings, step_preconditioners=on)
+        solver.reset()
+        # a first pass fills the slots (or the chained preconditioner), the second is measured
+        first = run_cycle(solver, s.load, s.omega, s.dt, h_static, model.cold, cyc)
+        f0 = solver.factorizations
+        again = run_cycle(solver, s.load, s.omega, s.dt, h_static, model.cold, first)
+        out[on] = (again, solver.factorizations - f0)
+    model.solver.settings = dataclasses.replace(model.solver.settings,
+                                                step_preconditioners=True)
+    (chained, n_chained), (slots, n_slots) = out[False], out[True]
+    assert n_slots == 0 < n_chained
+    assert slots.matvecs.sum() < chained.matvecs.sum()
+    np.testing.assert_allclose(slots.h, chained.h, rtol=1e-4)
+    np.testing.assert_allclose(slots.h_min, chained.h_min, rtol=1e-4)

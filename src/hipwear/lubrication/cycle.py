@@ -8,7 +8,8 @@ the last step of the cycle before, which makes the converged cycle periodic.
   marches; each step starts from the step before.
 * Later cycles (and every cycle after a wear update) start each step from the solution of the
   same instant of the previous cycle: the geometry moved by nanometres, so Newton needs few
-  iterations.
+  iterations; the solver also keeps the preconditioner factorised at each instant
+  (``slot = k``) and starts step k from it, not from the one of another load and active set.
 * A cycle is periodic when it ends in the state it started from: the film of its last step
   (the backward-Euler state carried into the next cycle) differs from the film its first step
   started from by less than the tolerance, relative, in every cell. The march is a contraction
@@ -74,11 +75,12 @@ def _static_at(h_static: np.ndarray, k: int) -> np.ndarray:
 
 def _solve_step(solver: EHLSolver, inp: StepInput, guess: StepSolution | None,
                 cold: tuple[float, float], settings: CycleSettings,
-                previous_inputs: StepInput | None) -> StepSolution:
+                previous_inputs: StepInput | None, slot: int | None = None) -> StepSolution:
     try:
         if guess is None:
             return solver.solve_cold(inp, *cold)
-        return solver.solve(inp, guess.p, guess.e)
+        # slot: the preconditioner kept for this instant of the cycle (EHLSolver.solve)
+        return solver.solve(inp, guess.p, guess.e, slot=slot)
     except ConvergenceError:
         if previous_inputs is None or settings.max_substeps < 2 or guess is None:
             raise
@@ -150,7 +152,7 @@ def run_cycle(
             prev_inp = StepInput(load=np.asarray(load[k - 1], float),
                                  omega=np.asarray(omega[k - 1], float),
                                  h_static=_static_at(h_static, n - 1), h_old=None, dt=dt)
-        sol = _solve_step(solver, inp, guess, cold, settings, prev_inp)
+        sol = _solve_step(solver, inp, guess, cold, settings, prev_inp, slot=k)
         sols.append(sol)
         h_prev = sol.h
         guess = sol

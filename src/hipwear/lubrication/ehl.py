@@ -19,8 +19,8 @@ and a sparse preconditioner: the Reynolds rows use ``A + trunc(B K)`` (the produ
 derivative with the influence coefficients, truncated to the neighbouring cells), the contact
 rows ``trunc(K)``, and the three load rows are eliminated by a Schur complement. Both are
 assembled as stencils on a CSR pattern built once per mesh (:mod:`.reynolds`). The factorised
-preconditioner is kept and reused while it keeps working, which is what makes warm-started
-steps cheap. Near convergence GMRES is asked only for what the Newton step needs (inexact
+preconditioner is kept and reused while it keeps working, one per instant of the gait cycle
+(``slot``), which is what makes warm-started steps cheap. Near convergence GMRES is asked only for what the Newton step needs (inexact
 Newton forcing).
 """
 
@@ -95,6 +95,12 @@ class SolverSettings:
     couette_scheme: int = 1
     # refactorise the stored preconditioner when GMRES needed more than this many iterations
     refresh_after: int = 20
+    # keep one factorised preconditioner per step of the gait cycle (``slot``): step k of the
+    # next cycle starts from the factorisation made at step k of this one (the same instant,
+    # surfaces nanometres apart) instead of the last one made, at another load and active set.
+    # ProSim cycle at 64²: 15 instead of 28 matvecs per step, no factorisations in a re-run
+    # cycle (about 100 in memory: ≈ 6 MB each at 128², ≈ 30 MB at 256²)
+    step_preconditioners: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -196,6 +202,7 @@ class EHLSolver:
         self.k_self = float(kernel[nt - 1, nph - 1])
         self._offset_i, self._offset_j = self._index_offsets()
         self._precond: _Preconditioner | None = None
+        self._slots: dict[int, _Preconditioner] = {}
         self._box_kernel = None
         self.factorizations = 0
 
@@ -203,6 +210,7 @@ class EHLSolver:
         """Forget the stored preconditioner (the next solve factorises afresh): makes a cycle's
         result independent of what was solved before it."""
         self._precond = None
+        self._slots.clear()
 
     # --- building blocks -------------------------------------------------------------------
     def _index_offsets(self):
@@ -278,12 +286,16 @@ class EHLSolver:
         e0: np.ndarray,
         dry: bool = False,
         reuse_preconditioner: bool = True,
+        slot: int | None = None,
     ) -> StepSolution:
         """Solve one step from the initial guess ``(p0, e0)``.
 
         ``dry=True`` drops the Reynolds branch: a dry elastic contact with the gap held at
-        ``h ≥ h_b`` (the dry-contact limit and the Archard baseline).
-        Raises :class:`ConvergenceError` if the tolerances are not met.
+        ``h ≥ h_b`` (the dry-contact limit and the Archard baseline). ``slot`` (the step's
+        index in the cycle) selects the preconditioner kept for that instant when
+        ``settings.step_preconditioners`` is on: the one stored there, or a fresh
+        factorisation at the first iterate if there is none; the one in use at the end is
+        stored back. Raises :class:`ConvergenceError` if the tolerances are not met.
         """
         t0 = time.perf_counter()
         st = self.settings
@@ -302,8 +314,12 @@ class EHLSolver:
         lin_its = 0
         matvecs = 0
         n_fact0 = self.factorizations
+        if slot is not None and not st.step_preconditioners:
+            slot = None
         if not reuse_preconditioner:
             self._precond = None
+        elif slot is not None:
+            self._precond = self._slots.get(slot)
 
         h, _ = self.film(inp, p, e)
         eps, deps, _ = self._eps(h, speed)
@@ -435,6 +451,8 @@ class EHLSolver:
             ev["a"] = np.inf * np.ones_like(p) if dry else -scales[0] * ev_new["L"]
             ev["phi"] = np.minimum(np.minimum(ev["a"], p), ev["c"])
 
+        if slot is not None and self._precond is not None:
+            self._slots[slot] = self._precond
         if not converged:
             raise ConvergenceError(
                 f"EHL step did not converge in {it} Newton iterations "
