@@ -20,8 +20,8 @@ derivative with the influence coefficients, truncated to the neighbouring cells)
 rows ``trunc(K)``, and the three load rows are eliminated by a Schur complement. Both are
 assembled as stencils on a CSR pattern built once per mesh (:mod:`.reynolds`). The factorised
 preconditioner is kept and reused while it keeps working, one per instant of the gait cycle
-(``slot``), which is what makes warm-started steps cheap. Near convergence GMRES is asked only for what the Newton step needs (inexact
-Newton forcing).
+(``slot``), which is what makes warm-started steps cheap. Near convergence GMRES is asked only
+for what the Newton step needs (inexact Newton forcing).
 """
 
 from __future__ import annotations
