@@ -165,18 +165,23 @@ MM3 = 1e9  # mm³ per m³
 def plot_volumes(datasets, labels, path: str | Path, title: str | None = None) -> Path:
     """Accumulated wear volume of cup and head against cycles (the paper's Fig. 3)."""
     fig, axes = plt.subplots(1, len(datasets), figsize=(5.5 * len(datasets), 4.2),
-                             constrained_layout=True, squeeze=False, sharey=True)
-    for ax, ds, lab in zip(axes[0], datasets, labels):
+                             constrained_layout=True, squeeze=False)
+    tops = [float(ds["total_volume"].values.max()) * MM3 for ds in datasets]
+    for ax, ds, lab, top in zip(axes[0], datasets, labels, tops):
         c = np.concatenate([[0.0], ds["cycles"].values]) / MC
         for key, name in (("cup_volume", "cup"), ("head_volume", "head"),
                           ("total_volume", "total")):
             v = np.concatenate([[0.0], ds[key].values]) * MM3
             ax.plot(c, v, "-o" if key != "total_volume" else "k-", ms=3, label=name)
         ax.set_xlabel("cycles (million)")
+        ax.set_ylabel("accumulated wear volume (mm³)")
         ax.set_title(lab)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    axes[0][0].set_ylabel("accumulated wear volume (mm³)")
+        # panels of comparable wear share a scale (spherical and pre-worn); a run that wears
+        # far more (the dry baseline, ~15× here) gets its own, or the others would be flat
+        peers = [t for t in tops if top / 5.0 <= t <= 5.0 * top]
+        ax.set_ylim(0.0, 1.05 * max(peers) if max(peers) > 0 else 1.0)
     if title:
         fig.suptitle(title)
     return _save(fig, path)
