@@ -71,26 +71,31 @@ def test_rerunning_a_periodic_cycle_changes_films_and_wear_by_less_than_the_tole
 
 def test_step_preconditioners_change_cost_not_solution(periodic):
     """One stored factorisation per instant (SolverSettings.step_preconditioners): a re-run of
-    the cycle on surfaces 1 nm apart needs no new factorisation and fewer Krylov products per
-    step than chaining the last factorisation through the cycle, and gives the same films to
-    the solver's tolerance (pressure residual 1e-6 of p_ref: films agree to ~1e-6, relative)."""
+    the cycle needs no new factorisation and fewer Krylov products per step than chaining the
+    last factorisation through the cycle, and gives the same films to the solver's tolerance:
+    two solutions that each meet it differ by its conditioned image (≈ 2e-5 relative in the
+    film at 24², measured), bounded here at 1e-4, ten times below the periodicity tolerance."""
     import dataclasses
 
     model, cyc = periodic
     s = model.samples
-    h_static = model.h_static() + 1e-9
+    solver = model.solver
+    original = solver.settings
     out = {}
-    for on in (False, True):
-        solver = model.solver
-        solver.settings = dataclasses.replace(solver.settings, step_preconditioners=on)
-        solver.reset()
-        # a first pass fills the slots (or the chained preconditioner), the second is measured
-        first = run_cycle(solver, s.load, s.omega, s.dt, h_static, model.cold, cyc)
-        f0 = solver.factorizations
-        again = run_cycle(solver, s.load, s.omega, s.dt, h_static, model.cold, first)
-        out[on] = (again, solver.factorizations - f0)
-    model.solver.settings = dataclasses.replace(model.solver.settings,
-                                                step_preconditioners=True)
+    try:
+        for on in (False, True):
+            solver.settings = dataclasses.replace(original, step_preconditioners=on)
+            solver.reset()
+            # a first re-run 1 nm away fills the slots (or leaves the chained preconditioner
+            # where the cycle ends); the second, 1 nm further, is measured
+            first = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 1e-9,
+                              model.cold, cyc)
+            f0 = solver.factorizations
+            again = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 2e-9,
+                              model.cold, first)
+            out[on] = (again, solver.factorizations - f0)
+    finally:
+        solver.settings = original
     (chained, n_chained), (slots, n_slots) = out[False], out[True]
     assert n_slots == 0 < n_chained
     assert slots.matvecs.sum() < chained.matvecs.sum()
