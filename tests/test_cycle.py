@@ -28,6 +28,17 @@ def periodic():
     return model, cyc
 
 
+@pytest.fixture(scope="module")
+def whole(periodic):
+    """The same periodic cycle from whole re-runs (no joining)."""
+    model, _ = periodic
+    s = model.samples
+    model.solver.reset()
+    return run_periodic_cycle(model.solver, s.load, s.omega, s.dt, model.h_static(),
+                              model.cold,
+                              settings=CycleSettings(periodicity_tolerance=TOL, join=False))
+
+
 def _cycle_wear(model, cyc):
     """Cup wear volume of one cycle (Eq. 6, 9, 11), lubricated law of the scenario."""
     w = model.scenario.wear
@@ -46,12 +57,28 @@ def test_cold_cycle_is_not_periodic_after_one_cycle():
                            settings=CycleSettings(periodicity_tolerance=TOL, max_cycles=1))
 
 
-def test_state_change_is_end_film_against_start_film(periodic):
-    _, cyc = periodic
+def test_state_change_is_end_film_against_start_film(whole):
+    cyc = whole
+    assert cyc.joined_at is None
     expected = np.max(np.abs(cyc.h[-1] - cyc.h_start) / cyc.h_start)
     assert state_change(cyc) == pytest.approx(expected, rel=1e-15)
     assert cyc.periodicity_change == state_change(cyc) <= TOL
     assert cyc.cycles >= 2  # the start-up (steady state) is not the periodic state
+
+
+def test_a_joined_rerun_equals_whole_reruns_within_the_tolerance(periodic, whole):
+    """A re-run that joins the cycle before it after a few steps (CycleSettings.join) gives
+    the periodic cycle of whole re-runs: every step's film and the cycle's wear agree within
+    the periodicity tolerance, for fewer steps solved."""
+    model, joined = periodic
+    assert joined.joined_at is not None and joined.joined_at < joined.n_steps - 1
+    assert joined.steps_solved < whole.steps_solved
+    assert joined.periodicity_change <= TOL
+    contact = whole.p > 0
+    dh = np.abs(joined.h - whole.h)[contact] / whole.h[contact]
+    assert dh.max() <= TOL
+    w0, w1 = _cycle_wear(model, whole), _cycle_wear(model, joined)
+    assert abs(w1 - w0) / w0 <= TOL
 
 
 def test_rerunning_a_periodic_cycle_changes_films_and_wear_by_less_than_the_tolerance(periodic):

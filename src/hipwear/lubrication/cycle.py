@@ -19,6 +19,16 @@ the last step of the cycle before, which makes the converged cycle periodic.
   ``tests/test_cycle.py`` and ``hipwear verify`` re-run one to check it. A single cycle can
   pass, where comparing two whole cycles needs at least two; after a wear update two are
   typical.
+* A cycle that does not pass is re-run from the state it ended in, and the re-run *joins* the
+  cycle it re-runs: as soon as the film of a re-run step equals the film of the same step of
+  that cycle within the tolerance (relative, in every cell), the remaining steps are taken from
+  it. Step ``k`` depends on the cycle's history only through the film of step ``k−1``, so the
+  rest of a full re-run would differ from them by no more than this junction difference, less
+  by the contraction (measured: a start perturbation decays by 10 over the first 17 steps of a
+  ProSim cycle and by 160 over the whole). The junction difference is that re-run's periodicity
+  change; a re-run that joins nowhere is a full cycle and its change is the one above. After a
+  wear update this cuts the second cycle to its first few steps
+  (``CycleSettings.join = False`` re-runs whole cycles; ``tests/test_cycle.py`` compares).
 """
 
 from __future__ import annotations
@@ -39,6 +49,7 @@ class CycleSettings:
     periodicity_tolerance: float = 1e-3
     max_cycles: int = 10
     max_substeps: int = 4  # a step that fails is retried with 2, 4, … sub-steps (up to this many)
+    join: bool = True  # a re-run cycle takes the rest of the cycle it re-runs once it meets it
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,6 +74,8 @@ class CycleResult:
     periodicity_change: float = math.nan
     h_start: np.ndarray | None = None  # (nθ, nφ) the film step 0 started from (squeeze term)
     history: tuple = field(default_factory=tuple)  # periodicity change after each cycle
+    joined_at: int | None = None  # a re-run that joined the cycle before after this step
+    steps_solved: int | None = None  # steps solved for this result, all its cycles together
 
     @property
     def n_steps(self) -> int:
@@ -119,6 +132,7 @@ def run_cycle(
     previous: CycleResult | None = None,
     settings: CycleSettings | None = None,
     progress: Callable[[int, int], None] | None = None,
+    join: float | None = None,
 ) -> CycleResult:
     """March one gait cycle of ``n = len(load)`` backward-Euler steps.
 
@@ -126,6 +140,11 @@ def run_cycle(
     steps or one per step ``(n, nθ, nφ)``; ``cold`` is ``(E′, c)`` for the Hertzian start.
     With ``previous`` each step is warm-started from the same instant of that cycle, and the
     first step's squeeze term uses its last film.
+
+    With ``join`` (a relative tolerance) and ``previous`` a cycle solved on the same surfaces,
+    the march stops at the first step whose film equals the film of that step of ``previous``
+    within ``join`` in every cell, and the result takes the remaining steps from ``previous``
+    (``joined_at`` is that step; see the module docstring).
     """
     settings = settings or CycleSettings()
     n = len(load)
@@ -159,7 +178,27 @@ def run_cycle(
         prev_inp = inp
         if progress is not None:
             progress(k + 1, n)
-    return _collect(sols, dt, h_start=h_start)
+        if join is not None and previous is not None and k < n - 1:
+            gap = float(np.max(np.abs(sol.h - previous.h[k]) / sol.h))
+            if gap <= join:
+                if progress is not None:
+                    progress(n, n)
+                return _splice(_collect(sols, dt), previous, k, h_start, gap)
+    return _collect(sols, dt, h_start=h_start, steps_solved=n)
+
+
+_PER_STEP = ("p", "h", "e", "h_min", "h_central", "p_max", "load_residual", "iterations",
+             "linear_iterations", "matvecs", "contact_fraction", "seconds")
+
+
+def _splice(new: CycleResult, old: CycleResult, k: int, h_start: np.ndarray,
+            gap: float) -> CycleResult:
+    """Steps ``0..k`` of ``new`` followed by steps ``k+1..`` of ``old``; the per-step
+    diagnostics (iterations, seconds) stay those of the solve that produced each step."""
+    fields = {f: np.concatenate([getattr(new, f), np.asarray(getattr(old, f))[k + 1:]])
+              for f in _PER_STEP}
+    return CycleResult(time=old.time, dt=old.dt, h_start=h_start, joined_at=k,
+                       steps_solved=k + 1, periodicity_change=gap, **fields)
 
 
 class _PrevStep:
@@ -188,7 +227,10 @@ def _collect(sols: list[StepSolution], dt: float, **kw) -> CycleResult:
 
 
 def state_change(cyc: CycleResult) -> float:
-    """``max_i |h_end,i − h_start,i| / h_start,i``: the periodicity defect of one cycle."""
+    """``max_i |h_end,i − h_start,i| / h_start,i``: the periodicity defect of one cycle; for a
+    re-run that joined the cycle before, the film difference at the junction."""
+    if cyc.joined_at is not None:
+        return float(cyc.periodicity_change)
     if cyc.h_start is None:
         return math.inf
     return float(np.max(np.abs(cyc.h[-1] - cyc.h_start) / cyc.h_start))
@@ -219,6 +261,7 @@ def run_periodic_cycle(
     cur = run_cycle(solver, load, omega, dt, h_static, cold, previous, settings, progress)
     ref = None
     cycles = 1
+    solved = cur.steps_solved or cur.n_steps
     while True:
         change = state_change(cur)
         if cycle_wear is not None and ref is not None:
@@ -234,8 +277,11 @@ def run_periodic_cycle(
                 history, dict(steps=len(load), dt=dt),
             )
         ref = cur
-        cur = run_cycle(solver, load, omega, dt, h_static, cold, cur, settings, progress)
+        # the re-run is on the same surfaces: it may join ``cur`` (module docstring)
+        cur = run_cycle(solver, load, omega, dt, h_static, cold, cur, settings, progress,
+                        join=settings.periodicity_tolerance if settings.join else None)
         cycles += 1
+        solved += cur.steps_solved or cur.n_steps
     return CycleResult(**{**cur.__dict__, "cycles": cycles,
                           "periodicity_change": history[-1] if history else math.nan,
-                          "history": tuple(history)})
+                          "history": tuple(history), "steps_solved": solved})
