@@ -44,6 +44,7 @@ def bench(n: int, updates: int) -> dict:
     total = t_build + sum(times) + (sim.n_updates - todo) * sum(tail) / len(tail)
     return {"n": n, "work_unit_s": wu, "build_s": t_build, "update_s": times,
             "cycles_to_periodic": [r["cycles_to_periodic"] for r in st.records],
+            "steps_solved": [r.get("steps_solved") for r in st.records],
             "measured": measured, "run_s": total, "run_wu": total / wu,
             "n_updates": sim.n_updates, "updates_run": todo}
 
@@ -62,8 +63,10 @@ def main() -> None:
         more = ", …" if len(r["update_s"]) > 8 else ""
         cyc = r["cycles_to_periodic"]
         how = "measured" if r["measured"] else f"extrapolated from {r['updates_run']} updates"
+        steps = r["steps_solved"]
         print(f"{n}²: WU {r['work_unit_s'] * 1e3:.3f} ms; updates [{ups}{more}] s; cycles per "
-              f"update: mean {sum(cyc) / len(cyc):.2f} (first {cyc[:6]}); 2 Mc run "
+              f"update: mean {sum(cyc) / len(cyc):.2f} (first {cyc[:6]}); steps solved per "
+              f"update: first {steps[:6]}; 2 Mc run "
               f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU ({how})", flush=True)
     if a.json:
         with open(a.json, "w") as fh:

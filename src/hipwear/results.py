@@ -172,6 +172,8 @@ def simulation_dataset(model, state, cup_sampler=None) -> xr.Dataset:
         "low_lambda_fraction": ("update", col("low_lambda_fraction"), {"units": "1",
                                 "long_name": "cycle mean loaded area fraction with λ < cutoff"}),
         "cycles_to_periodic": ("update", col("cycles_to_periodic")),
+        "steps_solved": ("update", col("steps_solved"), {
+            "long_name": "time steps solved for the update's periodic cycle, all cycles"}),
         "update_seconds": ("update", col("seconds"), {"units": "s"}),
     }
     coords = {"update": ("update", upd), **_grid_coords(grid),

@@ -240,6 +240,9 @@ class Simulation:
                 / max(a_loaded, 1e-300),
                 "lambda_min": float(lam.min()),
                 "cycles_to_periodic": int(cyc.cycles),
+                # steps solved over those cycles (a re-run that joins the cycle before
+                # solves only its first steps; lubrication.cycle)
+                "steps_solved": int(cyc.steps_solved or cyc.cycles * len(cyc.p)),
                 "iterations": int(np.sum(cyc.iterations)),
             })
         summary = _cycle_summary(m, cyc, cw, p, h)
