@@ -441,6 +441,15 @@ class EHLSolver:
                 watchdog = 3
             p, e = p_new, e_new
             p_ref = max(p_ref, float(p.max()))
+            # converged already with the scales of the iterate before (they differ by the last
+            # Newton step): stop here, the Jacobian at this iterate would go unused
+            res_p = float(np.abs(ev_new["phi"]).max()) / p_ref
+            res_w = float(np.linalg.norm(ev_new["load"])) / w_norm
+            if res_p <= st.pressure_tolerance and res_w <= st.load_tolerance:
+                history.append(max(res_p, res_w))
+                ev = ev_new
+                converged = True
+                break
             # refresh the Jacobian (and the scales) at the new iterate
             h = ev_new["h"]
             eps, deps = ev_new["eps"], ev_new["deps"]
