@@ -16,6 +16,9 @@ each preconditioner variant:
 - ``exact-fresh`` the exact Jacobian refactorised at every Newton iteration (the floor: 1)
 - ``S-fresh``    dense full K only on the elastically coupled Reynolds rows and the contact
                  rows (the set S), 5-point elsewhere, fresh
+- ``distributive`` the distributive preconditioner (trunc(J R), R the Laplacian on the
+                 coupled columns; ``SolverSettings.preconditioner``), one per instant;
+                 ``distributive-fresh`` refactorised at every Newton iteration
 - ``2L-b``       ``fresh`` plus a multiplicative coarse correction on b×b block aggregates of
                  S with the full kernel (Galerkin, rectangle sums of K); ``2L-1`` is exact on S
 
@@ -153,8 +156,9 @@ def measure(n: int, variant: str) -> dict:
     cyc = run_periodic_cycle(solver, s.load, s.omega, s.dt, m.h_static(), m.cold,
                              settings=cycle_settings(sc))
     solver.reset()
-    solver.settings = dataclasses.replace(solver.settings,
-                                          step_preconditioners=variant == "slots")
+    solver.settings = dataclasses.replace(
+        solver.settings, step_preconditioners=variant in ("slots", "distributive"),
+        preconditioner="distributive" if variant.startswith("distributive") else "truncated")
     sparse_build = solver._build_preconditioner
     if variant in ("exact", "exact-fresh"):
         solver._build_preconditioner = _dense_builder(solver, only_coupled=False)
@@ -187,7 +191,8 @@ def measure(n: int, variant: str) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=32)
-    ap.add_argument("--variants", default="chained,slots,fresh,exact,exact-fresh,S-fresh,"
+    ap.add_argument("--variants", default="chained,slots,fresh,distributive,"
+                                          "distributive-fresh,exact,exact-fresh,S-fresh,"
                                           "2L-4,2L-2,2L-1")
     a = ap.parse_args()
     print(f"{'variant':>12} {'Newton/step':>12} {'GMRES/Newton':>13} {'matvecs/step':>13} "

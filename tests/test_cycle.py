@@ -128,3 +128,73 @@ def test_step_preconditioners_change_cost_not_solution(periodic):
     assert slots.matvecs.sum() < chained.matvecs.sum()
     np.testing.assert_allclose(slots.h, chained.h, rtol=1e-4)
     np.testing.assert_allclose(slots.h_min, chained.h_min, rtol=1e-4)
+
+
+def test_the_distributive_preconditioner_is_the_truncated_product_with_the_laplacian(periodic):
+    """SolverSettings.preconditioner = "distributive": its matrix is J R truncated to the
+    radius-2 diamond, J the Jacobian the truncated preconditioner uses untruncated (a box
+    radius of the whole mesh) and R the index-space Laplacian on the elastically coupled and
+    contact columns, identity elsewhere; and it gives the same films as the default to the
+    solver's tolerance (the bound of the test above)."""
+    import dataclasses
+
+    from hipwear.lubrication import ehl
+
+    model, cyc = periodic
+    s = model.samples
+    solver = model.solver
+    original = solver.settings
+    captured, built = [], []
+
+    class Keep(ehl._Preconditioner):
+        def __init__(self, m_pp, *a, **kw):
+            built.append(m_pp.toarray())
+            super().__init__(m_pp, *a, **kw)
+
+    build = solver._build_preconditioner
+    plain = ehl._Preconditioner
+    try:
+        ehl._Preconditioner = Keep
+        solver._build_preconditioner = lambda *a: (captured.append(a), build(*a))[1]
+        k = cyc.n_steps // 2
+        inp = ehl.StepInput(s.load[k], s.omega[k], model.h_static() + 1e-9, cyc.h[k - 1],
+                            s.dt)
+        solver.solve(inp, cyc.p[k], cyc.e[k], reuse_preconditioner=False)
+        args = captured[0]
+        # J R on the radius-2 diamond needs J on the radius-3 diamond: a box of radius 4
+        solver.settings = dataclasses.replace(original, truncation=4)
+        built.clear()
+        solver._build_truncated(*args)
+        solver._box_kernel = None
+        j_full = built[-1]
+        pre = solver._build_distributive(*args)
+        m_dist = built[-1]
+    finally:
+        ehl._Preconditioner = plain
+        solver._build_preconditioner = build
+        solver.settings = original
+        solver._box_kernel = None
+    r = pre.right.toarray()
+    ii, jj = solver._offset_i, solver._offset_j
+    dist1 = np.abs(ii[:, None] - ii[None, :]) + np.abs(jj[:, None] - jj[None, :])
+    cols = np.diag(r) == 4.0
+    _, _, _, _, rey, cav, con = args
+    assert cols.sum() > 0 and np.all(cols <= (rey | con))
+    lap = 4.0 * (dist1 == 0) - 1.0 * (dist1 == 1)
+    np.testing.assert_array_equal(r[:, cols], lap[:, cols])
+    np.testing.assert_array_equal(r[:, ~cols], np.eye(len(cols))[:, ~cols])
+    expected = np.where(dist1 <= 2, j_full @ r, 0.0)
+    scale = np.abs(expected).max(axis=1, keepdims=True) + 1e-300
+    np.testing.assert_allclose(m_dist / scale, expected / scale, rtol=0, atol=1e-12)
+
+    out = {}
+    try:
+        for kind in ("truncated", "distributive"):
+            solver.settings = dataclasses.replace(original, preconditioner=kind)
+            solver.reset()
+            out[kind] = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 1e-9,
+                                  model.cold, cyc)
+    finally:
+        solver.settings = original
+        solver.reset()
+    np.testing.assert_allclose(out["distributive"].h, out["truncated"].h, rtol=1e-4)

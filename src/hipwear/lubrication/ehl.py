@@ -14,8 +14,9 @@ pressure. The scales ``s_L`` and ``s_h`` turn each branch into a pressure-like q
 not change the solution.
 
 The problem is solved by a semismooth (active-set) Newton method. Each Newton system is solved
-by GMRES with the exact Jacobian–vector product (one DC-FFT deformation evaluation per product)
-and a sparse preconditioner: the Reynolds rows use ``A + trunc(B K)`` (the product of the film
+by right-preconditioned GMRES (:mod:`hipwear.krylov`: it stops on the true linear residual)
+with the exact Jacobian–vector product (one DC-FFT deformation evaluation per product) and a
+sparse preconditioner: the Reynolds rows use ``A + trunc(B K)`` (the product of the film
 derivative with the influence coefficients, truncated to the neighbouring cells), the contact
 rows ``trunc(K)``, and the three load rows are eliminated by a Schur complement. Both are
 assembled as stencils on a CSR pattern built once per mesh (:mod:`.reynolds`). The factorised
@@ -35,6 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .. import krylov
 from ..grid import SphereGrid
 from . import reynolds
 
@@ -84,6 +86,11 @@ class SolverSettings:
     # on the ProSim cycle at 64²: radii 1–4 need the same GMRES iterations (what they miss is
     # the elastic far field), and radius 1 factorises and solves fastest
     truncation: int = 1
+    # "truncated": J truncated to the box of radius ``truncation``. "distributive": J R
+    # truncated to the radius-2 diamond, R the index-space Laplacian on the coupled columns,
+    # and J⁻¹ ≈ R M⁻¹ (see _build_distributive): fewer Krylov iterations, a larger LU; faster
+    # at 64², slower at 128² (measured, session 5), so not the default
+    preconditioner: str = "truncated"
     gmres_rtol: float = 1e-3
     # inexact Newton: near convergence the linear solve need only reduce the residual by about
     # forcing × (tolerance / residual), not by gmres_rtol (which is the tightest it is asked
@@ -153,7 +160,8 @@ def _cycling(history: list[float], period_max: int = 4, repeats: int = 4) -> boo
 class _Preconditioner:
     """LU of the sparse approximate Jacobian, bordered with the three load rows."""
 
-    def __init__(self, m_pp: sp.csr_matrix, e_cols: np.ndarray, g_rows: np.ndarray):
+    def __init__(self, m_pp: sp.csr_matrix, e_cols: np.ndarray, g_rows: np.ndarray,
+                 right: sp.csr_matrix | None = None):
         # the CSR arrays of M are the CSC arrays of Mᵀ: factorise Mᵀ, solve with trans="T"
         mt = sp.csc_matrix((m_pp.data, m_pp.indices, m_pp.indptr), shape=m_pp.shape[::-1])
         # minimum degree on Mᵀ + M: the pattern is structurally symmetric; 40 % less fill than
@@ -167,12 +175,16 @@ class _Preconditioner:
         # without contact): the pseudo-inverse keeps the preconditioner defined
         self.s_inv = np.linalg.pinv(s, rcond=1e-12)
         self.n = m_pp.shape[0]
+        # right preconditioner R: M approximates J R, so J⁻¹ ≈ R M⁻¹ (pressure part only)
+        self.right = right
 
     def solve(self, r: np.ndarray) -> np.ndarray:
         n = self.n
         z = self.lu.solve(r[:n], trans="T")
         y = self.s_inv @ (r[n:] - self.g_rows @ z)
         x = z - self.x_e @ y
+        if self.right is not None:
+            x = self.right @ x
         return np.concatenate([x, y])
 
 
@@ -204,6 +216,7 @@ class EHLSolver:
         self._precond: _Preconditioner | None = None
         self._slots: dict[int, _Preconditioner] = {}
         self._box_kernel = None
+        self._dist = None
         self.factorizations = 0
 
     def reset(self) -> None:
@@ -385,36 +398,22 @@ class EHLSolver:
                 return out
 
             rhs = -np.concatenate([phi, ev["load"]])
-            op = spla.LinearOperator((n + 3, n + 3), matvec=matvec, dtype=float)
-
             precond = self._precond
             if precond is None or not reuse_preconditioner or getattr(precond, "stale", False):
                 precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
                 self._precond = precond
-            m_op = spla.LinearOperator((n + 3, n + 3), matvec=precond.solve, dtype=float)
-            count = [0]
-
-            def cb(_, count=count):
-                count[0] += 1
-
-            x, info = spla.gmres(
-                op, rhs, M=m_op, rtol=rtol, restart=60, maxiter=st.gmres_maxiter // 60 + 1,
-                callback=cb, callback_type="pr_norm",
-            )
-            lin_its += count[0]
-            if info != 0 or count[0] > st.refresh_after:
+            sol = krylov.gmres(matvec, rhs, precond.solve, rtol=rtol, restart=60,
+                               maxiter=st.gmres_maxiter)
+            lin_its += sol.iterations
+            if not sol.converged or sol.iterations > st.refresh_after:
                 # the stored factorisation no longer fits: refresh it now (and retry if failing)
                 precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
                 self._precond = precond
-                if info != 0:
-                    count[0] = 0
-                    x, info = spla.gmres(
-                        op, rhs, M=m_op if False else spla.LinearOperator(
-                            (n + 3, n + 3), matvec=precond.solve, dtype=float),
-                        rtol=rtol, restart=60, maxiter=st.gmres_maxiter // 60 + 1,
-                        callback=cb, callback_type="pr_norm",
-                    )
-                    lin_its += count[0]
+                if not sol.converged:
+                    sol = krylov.gmres(matvec, rhs, precond.solve, rtol=rtol, restart=60,
+                                       maxiter=st.gmres_maxiter)
+                    lin_its += sol.iterations
+            x = sol.x
             dp = x[:n].reshape(shape)
             de = x[n:]
             # damped update with a backtracking line search on the merit function
@@ -667,6 +666,99 @@ class EHLSolver:
                 [h for err in (*errors, third) for h in err.history], third.inputs) from third
 
     def _build_preconditioner(self, jac, coupled, s_l, s_h, rey, cav, con):
+        if self.settings.preconditioner == "distributive":
+            return self._build_distributive(jac, coupled, s_l, s_h, rey, cav, con)
+        return self._build_truncated(jac, coupled, s_l, s_h, rey, cav, con)
+
+    def _distributive_tables(self, offsets_b):
+        """Offsets, kernel values and shift masks for :meth:`_build_distributive` (built once
+        per mesh and B-stencil)."""
+        if self._dist is not None and self._dist[0] == offsets_b:
+            return self._dist[1]
+        nt, nph = self.grid.shape
+        out_offs = reynolds.diamond_offsets(2)
+        q_offs = reynolds.diamond_offsets(3)
+        q_at = {q: k for k, q in enumerate(q_offs)}
+        k_qs = np.array([[self.kernel[nt - 1 + qi - si, nph - 1 + qj - sj]
+                          for (si, sj) in offsets_b] for (qi, qj) in q_offs])
+        k_q = self._kernel_at(q_offs)
+        # (J R)[i, i+o] = J[i, i+o] + c(i+o) (3 J[i, i+o] − Σ_d J[i, i+o+d]), the sum over
+        # the neighbours i+o+d on the mesh (R = Δ on the columns c, identity elsewhere)
+        cross = ((1, 0), (-1, 0), (0, 1), (0, -1))
+        ii, jj = np.meshgrid(np.arange(nt), np.arange(nph), indexing="ij")
+
+        def on_mesh(di, dj):
+            return ((ii + di >= 0) & (ii + di < nt) & (jj + dj >= 0) & (jj + dj < nph))
+
+        terms = [(q_at[o], [(q_at[(o[0] + d[0], o[1] + d[1])],
+                             on_mesh(o[0] + d[0], o[1] + d[1]).astype(float)) for d in cross])
+                 for o in out_offs]
+        tables = (out_offs, q_offs, k_qs, k_q, terms, [q_at[o] for o in reynolds.OFFSETS_5])
+        self._dist = (offsets_b, tables)
+        return tables
+
+    @staticmethod
+    def _shifted(a: np.ndarray, di: int, dj: int) -> np.ndarray:
+        """b[i, j] = a[i + di, j + dj], zero off the mesh."""
+        nt, nph = a.shape
+        b = np.zeros_like(a)
+        b[max(0, -di):nt - max(0, di), max(0, -dj):nph - max(0, dj)] = \
+            a[max(0, di):nt - max(0, -di), max(0, dj):nph - max(0, -dj)]
+        return b
+
+    def _build_distributive(self, jac, coupled, s_l, s_h, rey, cav, con):
+        # Distributive preconditioner (the idea of Venner and Lubrecht's distributive
+        # relaxation, here as a right preconditioner of the Newton–Krylov solve). Let c be
+        # the elastically coupled Reynolds rows and the contact rows, and R the 5-point
+        # index-space Laplacian Δ (4 on the diagonal, −1 to each neighbour on the mesh) on
+        # the columns in c and the identity on the others (invertible: block triangular with
+        # Δ_cc). In J R the influence coefficients of those columns appear as K Δ, which
+        # decays like 1/r³ for a half-space (K: 1/r), so truncating J R to the radius-2
+        # diamond keeps more of the elastic coupling than truncating J; the Poiseuille part
+        # A Δ (13 points) is kept exactly. M ≈ trunc(J R) is factorised and J⁻¹ ≈ R M⁻¹.
+        # Row by row, with J[i, i+q] the full Jacobian entry at offset q,
+        #   J[i, i+q] = −s_L rey (A_q + sel Σ_s B_s K(q − s)) + cav δ_q0 + s_h con K(q)
+        #   M[i, i+o] = J[i, i+o] + c(i+o) (3 J[i, i+o] − Σ_d [i+o+d on the mesh] J[i, i+o+d])
+        # for |o|₁ ≤ 2 (the plain code: M = trunc_diamond2(J_dense @ R)).
+        # Measured (session 5): GMRES iterations to 1e-6 on ProSim steps 3–4 against 11–14
+        # (32²) and 4–6 against 13–16 (64²) with R = Δ everywhere; in the solver, per Newton
+        # iteration, 3.3 against 6.1 at 64² but 3.2 against 3.6 at 128², where its larger LU
+        # (7.6e5 against 4.6e5 factor entries) makes the cycle 20 % slower. The layered
+        # cup's kernel decays slower than 1/r (r K(r) grows 2.3× from 1 to 30 cells at 128²):
+        # the smooth far field of the backing is what a diamond misses at fine meshes.
+        shape = self.grid.shape
+        out_offs, q_offs, k_qs, k_q, terms, a_at = self._distributive_tables(jac.offsets_b)
+        sel = (rey & coupled).reshape(shape)
+        cols = (sel | con.reshape(shape)).astype(float)
+        nb = len(jac.offsets_b)
+        jq = (k_qs @ (jac.b_st * sel).reshape(nb, -1)).reshape(len(q_offs), *shape)
+        for k, q in enumerate(a_at):
+            jq[q] += jac.a_st[k]
+        jq *= (-s_l * rey).reshape(shape)
+        jq[0] += cav.reshape(shape)
+        jq += k_q[:, None, None] * (s_h * con).reshape(shape)
+        coef = np.empty((len(out_offs), *shape))
+        for k, (q0, nbrs) in enumerate(terms):
+            dist = 3.0 * jq[q0]
+            for q, inside in nbrs:
+                dist -= inside * jq[q]
+            coef[k] = jq[q0] + self._shifted(cols, *out_offs[k]) * dist
+        m_pp = reynolds.stencil_pattern(shape, out_offs).csr(coef)
+        m_pp.eliminate_zeros()
+        # R = Δ on the columns c, identity elsewhere
+        lap = np.empty((5, *shape))
+        lap[0] = np.where(cols > 0, 4.0, 1.0)
+        for k, o in enumerate(reynolds.OFFSETS_5[1:], start=1):
+            lap[k] = -self._shifted(cols, *o)
+        right = reynolds.stencil_pattern(shape, reynolds.OFFSETS_5).csr(lap)
+        right.eliminate_zeros()
+        nrm = self.normals_flat.T  # (n, 3)
+        e_cols = (s_l * rey)[:, None] * (jac.b @ nrm) - s_h * con[:, None] * nrm
+        g_rows = (right.T @ self.area_n.T).T  # the load rows of J R
+        self.factorizations += 1
+        return _Preconditioner(m_pp, e_cols, np.ascontiguousarray(g_rows), right=right)
+
+    def _build_truncated(self, jac, coupled, s_l, s_h, rey, cav, con):
         # Only rows whose film derivative matters (elastically coupled Reynolds rows) and the
         # contact rows carry the truncated influence stencil; elsewhere the 5-point operator.
         # As a stencil on the box of radius r:

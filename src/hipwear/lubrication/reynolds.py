@@ -214,6 +214,14 @@ def box_offsets(radius: int) -> tuple:
     return tuple(out)
 
 
+def diamond_offsets(radius: int) -> tuple:
+    """All offsets ``(di, dj)`` with ``|di| + |dj| <= radius``, the centre first."""
+    out = [(0, 0)]
+    out += [(di, dj) for di in range(-radius, radius + 1) for dj in range(-radius, radius + 1)
+            if (di, dj) != (0, 0) and abs(di) + abs(dj) <= radius]
+    return tuple(out)
+
+
 @dataclass(frozen=True, eq=False)
 class StencilPattern:
     """The CSR pattern of a constant-offset stencil on an (nθ, nφ) mesh, built once.

@@ -1,0 +1,126 @@
+"""Right-preconditioned restarted GMRES (generic linear algebra, no physics).
+
+Why not ``scipy.sparse.linalg.gmres``: SciPy's GMRES preconditions from the left and stops on
+the preconditioned residual, scaled by ``‖M⁻¹b‖``; each call also spends one preconditioner
+solve on ``‖M⁻¹b‖``, a second on the same vector to start the Arnoldi basis, and one product
+with ``A`` for the true residual at the end. In the EHL Newton steps a call takes about three
+iterations, so those extras were a third of the Krylov work, and the stopping test overshot
+the requested tolerance by 3–10× in the true residual (measured at 64², session 5).
+
+Here the Arnoldi process runs on ``A M⁻¹`` (right preconditioning), so the least-squares
+residual that GMRES minimises is the true residual ``‖b − A x‖`` (in exact arithmetic) and the
+stopping test ``‖b − A x‖ ≤ rtol ‖b‖`` means what it says. The preconditioned basis vectors
+``z_k = M⁻¹ v_k`` are kept (flexible GMRES form), so ``x = Z y`` needs no further solve. Per
+iteration: one product with ``A`` and one preconditioner solve; nothing else.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["GmresResult", "gmres"]
+
+
+@dataclass(frozen=True, eq=False)
+class GmresResult:
+    x: np.ndarray
+    converged: bool
+    iterations: int  # Arnoldi steps, all restarts together (= products with A and solves)
+    residual: float  # ‖b − A x‖ / ‖b‖ as estimated by the Givens recurrence
+    history: tuple  # relative residual estimate after each iteration
+
+
+def gmres(
+    matvec: Callable[[np.ndarray], np.ndarray],
+    b: np.ndarray,
+    psolve: Callable[[np.ndarray], np.ndarray] | None = None,
+    rtol: float = 1e-6,
+    restart: int = 60,
+    maxiter: int = 200,
+) -> GmresResult:
+    """Solve ``A x = b`` from ``x₀ = 0`` by GMRES(restart), right-preconditioned by ``psolve``
+    (``psolve(v) ≈ A⁻¹ v``), until ``‖b − A x‖ ≤ rtol ‖b‖`` or ``maxiter`` iterations.
+
+    Modified Gram–Schmidt Arnoldi with Givens rotations (Saad, Iterative Methods for Sparse
+    Linear Systems, 2nd ed., Alg. 6.9 and 9.5). At a restart the true residual is recomputed
+    (one extra product). A happy breakdown (the Krylov space is invariant) ends the solve
+    with the exact solution of the projected problem.
+    """
+    if not (rtol > 0 and math.isfinite(rtol)):
+        raise ValueError(f"gmres: rtol = {rtol!r}; must be a finite positive number")
+    if restart < 1 or maxiter < 1:
+        raise ValueError(f"gmres: restart = {restart}, maxiter = {maxiter}; both must be ≥ 1")
+    b = np.asarray(b, float)
+    n = b.shape[0]
+    psolve = psolve or (lambda v: v)
+    x = np.zeros(n)
+    beta = float(np.linalg.norm(b))
+    if beta == 0.0:
+        return GmresResult(x, True, 0, 0.0, ())
+    target = rtol * beta
+    m = min(restart, n)
+    v = np.empty((m + 1, n))
+    z = np.empty((m, n))
+    h = np.zeros((m + 1, m))
+    cs = np.zeros(m)
+    sn = np.zeros(m)
+    g = np.zeros(m + 1)
+    history: list[float] = []
+    its = 0
+    r = b
+    r_norm = beta
+    while True:
+        v[0] = r / r_norm
+        g[:] = 0.0
+        g[0] = r_norm
+        k_used = 0
+        done = False
+        for k in range(m):
+            z[k] = psolve(v[k])
+            w = matvec(z[k])
+            its += 1
+            w_norm0 = float(np.linalg.norm(w))
+            for i in range(k + 1):  # modified Gram–Schmidt
+                h[i, k] = float(np.dot(v[i], w))
+                w -= h[i, k] * v[i]
+            h_next = float(np.linalg.norm(w))
+            h[k + 1, k] = h_next
+            breakdown = h_next <= 1e-14 * max(w_norm0, 1e-300)
+            if not breakdown:
+                v[k + 1] = w / h_next
+            for i in range(k):  # the rotations so far, applied to the new column
+                t = cs[i] * h[i, k] + sn[i] * h[i + 1, k]
+                h[i + 1, k] = -sn[i] * h[i, k] + cs[i] * h[i + 1, k]
+                h[i, k] = t
+            rho = math.hypot(h[k, k], h[k + 1, k])
+            if rho == 0.0:  # A z_k = 0 in the current basis: singular, nothing to gain
+                breakdown = True
+                cs[k], sn[k] = 1.0, 0.0
+            else:
+                cs[k], sn[k] = h[k, k] / rho, h[k + 1, k] / rho
+            h[k, k] = rho
+            h[k + 1, k] = 0.0
+            g[k + 1] = -sn[k] * g[k]
+            g[k] = cs[k] * g[k]
+            k_used = k + 1
+            history.append(abs(g[k + 1]) / beta)
+            if abs(g[k + 1]) <= target or breakdown or its >= maxiter:
+                done = True
+                break
+        # x += Z y with H y = g (upper triangular, k_used × k_used)
+        y = np.zeros(k_used)
+        for i in range(k_used - 1, -1, -1):
+            if h[i, i] != 0.0:
+                y[i] = (g[i] - float(np.dot(h[i, i + 1:k_used], y[i + 1:]))) / h[i, i]
+        x += y @ z[:k_used]
+        if done:
+            est = history[-1]
+            return GmresResult(x, est * beta <= target, its, est, tuple(history))
+        r = b - matvec(x)
+        r_norm = float(np.linalg.norm(r))
+        if r_norm <= target:
+            return GmresResult(x, True, its, r_norm / beta, tuple(history))

@@ -1,0 +1,98 @@
+"""Right-preconditioned GMRES (hipwear.krylov) against direct solves."""
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from hipwear.krylov import gmres
+
+
+def _system(n=120, seed=0, spread=1.0):
+    rng = np.random.default_rng(seed)
+    # nonsymmetric, eigenvalues around 1 ± spread/2: GMRES converges, not in one step
+    a = np.eye(n) + spread * rng.standard_normal((n, n)) / (2 * np.sqrt(n))
+    b = rng.standard_normal(n)
+    return a, b
+
+
+@pytest.mark.parametrize("rtol", [1e-3, 1e-8])
+def test_the_true_residual_meets_the_tolerance_and_the_estimate_is_the_true_residual(rtol):
+    a, b = _system()
+    res = gmres(lambda x: a @ x, b, rtol=rtol)
+    true = np.linalg.norm(b - a @ res.x) / np.linalg.norm(b)
+    assert res.converged
+    assert true <= rtol * (1 + 1e-8)
+    # right preconditioning: the Givens estimate is the true residual (up to round-off,
+    # ~1e-15 relative to ‖b‖ after a few dozen Gram–Schmidt steps)
+    assert abs(res.residual - true) <= 1e-12 + 1e-6 * true
+    # with the tight tolerance the solution is the direct one to cond(A) × rtol
+    if rtol == 1e-8:
+        x = np.linalg.solve(a, b)
+        assert np.linalg.norm(res.x - x) / np.linalg.norm(x) <= np.linalg.cond(a) * rtol
+
+
+def test_an_exact_preconditioner_converges_in_one_iteration():
+    a, b = _system(spread=3.0)
+    lu = sla.lu_factor(a)
+    res = gmres(lambda x: a @ x, b, lambda v: sla.lu_solve(lu, v), rtol=1e-10)
+    assert res.converged and res.iterations == 1
+    np.testing.assert_allclose(res.x, np.linalg.solve(a, b), rtol=1e-9, atol=1e-12)
+
+
+def test_a_preconditioner_cuts_the_iterations_and_keeps_the_true_residual():
+    # 1-D convection–diffusion (tridiagonal, nonsymmetric) plus a small dense coupling; the
+    # tridiagonal part as the preconditioner
+    n = 150
+    rng = np.random.default_rng(1)
+    t = (np.diag(np.full(n, 2.05)) + np.diag(np.full(n - 1, -1.3), -1)
+         + np.diag(np.full(n - 1, -0.7), 1))
+    a = t + 0.02 * rng.standard_normal((n, n)) / np.sqrt(n)
+    b = rng.standard_normal(n)
+    lu = sla.lu_factor(t)
+    plain = gmres(lambda x: a @ x, b, rtol=1e-8, restart=n, maxiter=n)
+    pre = gmres(lambda x: a @ x, b, lambda v: sla.lu_solve(lu, v), rtol=1e-8)
+    assert plain.converged and pre.converged
+    assert pre.iterations * 3 < plain.iterations
+    for res in (plain, pre):
+        assert np.linalg.norm(b - a @ res.x) <= 1e-8 * np.linalg.norm(b) * (1 + 1e-6)
+
+
+def test_restarts_reach_the_tolerance():
+    a, b = _system(spread=1.5)
+    full = gmres(lambda x: a @ x, b, rtol=1e-8, restart=200)
+    short = gmres(lambda x: a @ x, b, rtol=1e-8, restart=5, maxiter=2000)
+    assert full.converged and short.converged
+    assert short.iterations > 5 >= 1  # it did restart
+    assert np.linalg.norm(b - a @ short.x) <= 1e-8 * np.linalg.norm(b) * (1 + 1e-6)
+    # restarted GMRES is never better than full GMRES in iterations
+    assert short.iterations >= full.iterations
+
+
+def test_maxiter_is_reported_as_not_converged():
+    a, b = _system(spread=3.0)
+    res = gmres(lambda x: a @ x, b, rtol=1e-12, maxiter=3)
+    assert not res.converged
+    assert res.iterations == 3
+    assert res.residual > 1e-12
+    assert len(res.history) == 3 and all(np.diff(res.history) <= 1e-15)  # GMRES: monotone
+
+
+def test_an_invariant_subspace_ends_the_solve_exactly():
+    # b lies in a 3-dimensional invariant subspace of A: GMRES is exact after 3 steps
+    rng = np.random.default_rng(3)
+    q, _ = np.linalg.qr(rng.standard_normal((50, 50)))
+    lam = np.concatenate([[2.0, 3.0, 5.0], rng.uniform(1, 10, 47)])
+    a = q @ np.diag(lam) @ q.T
+    b = q[:, :3] @ np.array([1.0, -2.0, 0.5])
+    res = gmres(lambda x: a @ x, b, rtol=1e-14)
+    assert res.iterations <= 3
+    np.testing.assert_allclose(a @ res.x, b, rtol=0, atol=1e-12 * np.linalg.norm(b))
+
+
+def test_a_zero_right_hand_side_and_bad_arguments():
+    res = gmres(lambda x: 2 * x, np.zeros(4))
+    assert res.converged and res.iterations == 0 and not res.x.any()
+    with pytest.raises(ValueError, match="rtol"):
+        gmres(lambda x: x, np.ones(3), rtol=0.0)
+    with pytest.raises(ValueError, match="restart"):
+        gmres(lambda x: x, np.ones(3), restart=0)
