@@ -134,6 +134,11 @@ def _take(a: np.ndarray, axis: int):
 
 
 def _face_film(h: np.ndarray, u: np.ndarray, axis: int, scheme: int) -> np.ndarray:
+    if scheme == 1:
+        # first-order upwind by slices: the same values as the general stencil below
+        # (1 · h_up + 0 · h_upup + 0 · h_down), without its index arrays
+        lo, hi = (h[:-1], h[1:]) if axis == 0 else (h[:, :-1], h[:, 1:])
+        return np.where(u > 0, lo, hi)
     take = _take(h, axis)
     return sum(w * take(i) for i, w in _upwind_stencil(h, u, axis, scheme))
 
@@ -269,6 +274,52 @@ class StencilPattern:
         return m
 
 
+def _couette_b(b: np.ndarray, slot: dict, h: np.ndarray, u_theta: np.ndarray,
+               u_phi: np.ndarray, scheme: int, general: bool = False) -> None:
+    """Add the interior faces' Couette terms of ``B = ∂L/∂h`` to the stencil ``b``.
+
+    Each face's −6 U_f times the weights of its upwind cells (:func:`_upwind_stencil`). For
+    the first-order scheme the upwind cell is the face's lower (U_f > 0) or upper neighbour,
+    and the terms are added by slices, in the same order and with the same values as the
+    general loop (``general=True`` forces the loop; the tests compare the two).
+    """
+    C = slot[(0, 0)]
+    if scheme == 1 and not general:
+        for axis, uf in ((0, u_theta[1:-1]), (1, u_phi[:, 1:-1])):
+            val = -6.0 * uf
+            pos = uf > 0
+            v_lo = np.where(pos, val, 0.0)  # upwind cell = the lower one (d = 0)
+            v_hi = np.where(~pos, val, 0.0)  # upwind cell = the upper one (d = 1)
+            if axis == 0:
+                b[C, :-1] += v_lo
+                b[slot[(-1, 0)], 1:] -= v_lo
+                b[slot[(1, 0)], :-1] += v_hi
+                b[C, 1:] -= v_hi
+            else:
+                b[C, :, :-1] += v_lo
+                b[slot[(0, -1)], :, 1:] -= v_lo
+                b[slot[(0, 1)], :, :-1] += v_hi
+                b[C, :, 1:] -= v_hi
+        return
+    for axis, uf in ((0, u_theta[1:-1]), (1, u_phi[:, 1:-1])):
+        f = np.arange(uf.shape[axis])
+        f = f[:, None] if axis == 0 else f[None, :]
+        lo = (slice(None), slice(0, -1)) if axis == 1 else (slice(0, -1), slice(None))
+        hi = (slice(None), slice(1, None)) if axis == 1 else (slice(1, None), slice(None))
+        for cells, w in _upwind_stencil(h, uf, axis, scheme):
+            d = cells - f
+            val = -6.0 * uf * w
+            for dd in (-1, 0, 1, 2):
+                sel = (d == dd) & (w != 0)
+                if not sel.any():
+                    continue
+                v = np.where(sel, val, 0.0)
+                o_lo = (dd, 0) if axis == 0 else (0, dd)
+                o_hi = (dd - 1, 0) if axis == 0 else (0, dd - 1)
+                b[(slot[o_lo], *lo)] += v
+                b[(slot[o_hi], *hi)] -= v
+
+
 def jacobian_stencils(
     geom: FaceGeometry,
     p: np.ndarray,
@@ -326,23 +377,7 @@ def jacobian_stencils(
     # Couette: −6 (±U_f) times the weights of the upwind cells in the face film. A face f
     # lies between cells f (row "lo") and f + 1 (row "hi"); a stencil cell at index i along the
     # axis is offset d = i − f from lo and d − 1 from hi.
-    for axis, uf in ((0, u_theta[1:-1]), (1, u_phi[:, 1:-1])):
-        f = np.arange(uf.shape[axis])
-        f = f[:, None] if axis == 0 else f[None, :]
-        lo = (slice(None), slice(0, -1)) if axis == 1 else (slice(0, -1), slice(None))
-        hi = (slice(None), slice(1, None)) if axis == 1 else (slice(1, None), slice(None))
-        for cells, w in _upwind_stencil(h, uf, axis, scheme):
-            d = cells - f
-            val = -6.0 * uf * w
-            for dd in (-1, 0, 1, 2):
-                sel = (d == dd) & (w != 0)
-                if not sel.any():
-                    continue
-                v = np.where(sel, val, 0.0)
-                o_lo = (dd, 0) if axis == 0 else (0, dd)
-                o_hi = (dd - 1, 0) if axis == 0 else (0, dd - 1)
-                b[(slot[o_lo], *lo)] += v
-                b[(slot[o_hi], *hi)] -= v
+    _couette_b(b, slot, h, u_theta, u_phi, scheme)
     b[C, :, 0] += 6.0 * u_phi[:, 0]
     b[C, :, -1] -= 6.0 * u_phi[:, -1]
     b[C, 0, :] += 6.0 * u_theta[0, :]
