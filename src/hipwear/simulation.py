@@ -242,7 +242,7 @@ class Simulation:
                 "cycles_to_periodic": int(cyc.cycles),
                 # steps solved over those cycles (a re-run that joins the cycle before
                 # solves only its first steps; lubrication.cycle)
-                "steps_solved": int(cyc.steps_solved or cyc.cycles * len(cyc.p)),
+                "steps_solved": int(cyc.steps_solved),
                 "iterations": int(np.sum(cyc.iterations)),
             })
         summary = _cycle_summary(m, cyc, cw, p, h)
