@@ -96,3 +96,18 @@ def test_a_zero_right_hand_side_and_bad_arguments():
         gmres(lambda x: x, np.ones(3), rtol=0.0)
     with pytest.raises(ValueError, match="restart"):
         gmres(lambda x: x, np.ones(3), restart=0)
+
+
+def test_a_non_finite_preconditioner_stops_the_solve_as_not_converged():
+    a, b = _system()
+    calls = []
+
+    def bad(v):
+        calls.append(1)
+        return v if len(calls) < 3 else np.full_like(v, np.nan)
+
+    res = gmres(lambda x: a @ x, b, bad, rtol=1e-12, maxiter=100)
+    assert not res.converged
+    assert res.iterations == 3 and len(calls) == 3
+    assert np.all(np.isfinite(res.x))  # the iterate of the two good steps
+    assert np.linalg.norm(b - a @ res.x) < np.linalg.norm(b)

@@ -79,6 +79,7 @@ def gmres(
         g[0] = r_norm
         k_used = 0
         done = False
+        its_bad = False
         for k in range(m):
             z[k] = psolve(v[k])
             w = matvec(z[k])
@@ -88,6 +89,11 @@ def gmres(
                 h[i, k] = float(np.dot(v[i], w))
                 w -= h[i, k] * v[i]
             h_next = float(np.linalg.norm(w))
+            if not (math.isfinite(h_next) and math.isfinite(w_norm0)):
+                # a non-finite product or preconditioner solve: stop, not converged, with
+                # the iterate of the steps before
+                its_bad = True
+                break
             h[k + 1, k] = h_next
             breakdown = h_next <= 1e-14 * max(w_norm0, 1e-300)
             if not breakdown:
@@ -111,11 +117,13 @@ def gmres(
             if abs(g[k + 1]) <= target or breakdown or its >= maxiter:
                 done = True
                 break
+        if its_bad:
+            est = history[-1] if history else 1.0
+            y = _back_substitute(h, g, k_used)
+            x += y @ z[:k_used]
+            return GmresResult(x, False, its, est, tuple(history))
         # x += Z y with H y = g (upper triangular, k_used × k_used)
-        y = np.zeros(k_used)
-        for i in range(k_used - 1, -1, -1):
-            if h[i, i] != 0.0:
-                y[i] = (g[i] - float(np.dot(h[i, i + 1:k_used], y[i + 1:]))) / h[i, i]
+        y = _back_substitute(h, g, k_used)
         x += y @ z[:k_used]
         if done:
             est = history[-1]
@@ -124,3 +132,12 @@ def gmres(
         r_norm = float(np.linalg.norm(r))
         if r_norm <= target:
             return GmresResult(x, True, its, r_norm / beta, tuple(history))
+
+
+def _back_substitute(h: np.ndarray, g: np.ndarray, k: int) -> np.ndarray:
+    """y with H[:k, :k] y = g[:k], H upper triangular after the Givens rotations."""
+    y = np.zeros(k)
+    for i in range(k - 1, -1, -1):
+        if h[i, i] != 0.0:
+            y[i] = (g[i] - float(np.dot(h[i, i + 1:k], y[i + 1:]))) / h[i, i]
+    return y
