@@ -198,3 +198,10 @@ def test_the_distributive_preconditioner_is_the_truncated_product_with_the_lapla
         solver.settings = original
         solver.reset()
     np.testing.assert_allclose(out["distributive"].h, out["truncated"].h, rtol=1e-4)
+
+
+def test_an_unknown_preconditioner_is_refused_by_name():
+    from hipwear.lubrication.ehl import SolverSettings
+
+    with pytest.raises(ValueError, match="preconditioner = 'ilu'.*allowed: 'truncated'"):
+        SolverSettings(preconditioner="ilu")

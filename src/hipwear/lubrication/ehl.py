@@ -89,7 +89,7 @@ class SolverSettings:
     # "truncated": J truncated to the box of radius ``truncation``. "distributive": J R
     # truncated to the radius-2 diamond, R the index-space Laplacian on the coupled columns,
     # and J⁻¹ ≈ R M⁻¹ (see _build_distributive): fewer Krylov iterations, a larger LU; faster
-    # at 64², slower at 128² (measured, session 5), so not the default
+    # at 64², slower at 128² and per update at 256² (measured, session 5): not the default
     preconditioner: str = "truncated"
     gmres_rtol: float = 1e-3
     # inexact Newton: near convergence the linear solve need only reduce the residual by about
@@ -108,6 +108,11 @@ class SolverSettings:
     # ProSim cycle at 64²: 15 instead of 28 matvecs per step, no factorisations in a re-run
     # cycle (about 100 in memory: ≈ 6 MB each at 128², ≈ 30 MB at 256²)
     step_preconditioners: bool = True
+
+    def __post_init__(self):
+        if self.preconditioner not in ("truncated", "distributive"):
+            raise ValueError(f"solver: preconditioner = {self.preconditioner!r}; allowed: "
+                             f"'truncated', 'distributive'")
 
 
 @dataclass(frozen=True, eq=False)
