@@ -162,6 +162,32 @@ def _cycling(history: list[float], period_max: int = 4, repeats: int = 4) -> boo
     return False
 
 
+def _release_freed_memory() -> None:
+    """Give the memory of freed factorisations back to the operating system (glibc only).
+
+    SuperLU allocates its factors with malloc. After large blocks are freed, glibc raises its
+    mmap threshold and serves the next factorisations from the heap, which then fragments: a
+    run's resident memory grew by ≈ 0.6 GB per wear update at 256² (measured, session 5: a
+    paper-preset run reached 18 GB and was killed by the OOM killer after 42 updates), and by
+    60 % over 10 updates at 64². ``malloc_trim(0)`` returns the free pages; elsewhere (no
+    glibc) this does nothing.
+    """
+    global _MALLOC_TRIM
+    if _MALLOC_TRIM is None:
+        try:
+            import ctypes
+            import ctypes.util
+
+            _MALLOC_TRIM = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+        except (OSError, AttributeError):
+            _MALLOC_TRIM = False
+    if _MALLOC_TRIM:
+        _MALLOC_TRIM(0)
+
+
+_MALLOC_TRIM = None
+
+
 class _Preconditioner:
     """LU of the sparse approximate Jacobian, bordered with the three load rows."""
 
@@ -229,6 +255,7 @@ class EHLSolver:
         result independent of what was solved before it."""
         self._precond = None
         self._slots.clear()
+        _release_freed_memory()
 
     # --- building blocks -------------------------------------------------------------------
     def _index_offsets(self):
