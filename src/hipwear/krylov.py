@@ -117,14 +117,11 @@ def gmres(
             if abs(g[k + 1]) <= target or breakdown or its >= maxiter:
                 done = True
                 break
-        if its_bad:
-            est = history[-1] if history else 1.0
-            y = _back_substitute(h, g, k_used)
-            x += y @ z[:k_used]
-            return GmresResult(x, False, its, est, tuple(history))
         # x += Z y with H y = g (upper triangular, k_used × k_used)
-        y = _back_substitute(h, g, k_used)
-        x += y @ z[:k_used]
+        x += _back_substitute(h, g, k_used) @ z[:k_used]
+        if its_bad:
+            return GmresResult(x, False, its, history[-1] if history else 1.0,
+                               tuple(history))
         if done:
             est = history[-1]
             return GmresResult(x, est * beta <= target, its, est, tuple(history))
