@@ -10,6 +10,14 @@ the last step of the cycle before, which makes the converged cycle periodic.
   same instant of the previous cycle: the geometry moved by nanometres, so Newton needs few
   iterations; the solver also keeps the preconditioner factorised at each instant
   (``slot = k``) and starts step k from it, not from the one of another load and active set.
+  With ``CycleSettings.predictor`` (the default) step k starts from that instant's solution
+  plus the correction step k−1 of this cycle needed against its own warm start,
+  ``(p, e)_k^prev + ((p, e)_{k−1} − (p, e)_{k−1}^prev)``: what moved the solution at the step
+  before (a surface change seen as an eccentricity shift, a start-film change still decaying)
+  mostly moves it at this one too (the pressure is clipped at 0 by the solver). Measured
+  (session 6, paper numerics, 64²): deformation evaluations per wear update −10 to −30 % over
+  the first six updates; the benchmark's warm cycle on surfaces shifted by 1 nm 2.11 → 1.01
+  Newton iterations per step. The converged films differ by the solver's tolerance (5e-6).
 * A cycle is periodic when it ends in the state it started from: the film of its last step
   (the backward-Euler state carried into the next cycle) differs from the film its first step
   started from by less than the tolerance, relative, in every cell. The march is a contraction
@@ -50,6 +58,9 @@ class CycleSettings:
     max_cycles: int = 10
     max_substeps: int = 4  # a step that fails is retried with 2, 4, … sub-steps (up to this many)
     join: bool = True  # a re-run cycle takes the rest of the cycle it re-runs once it meets it
+    # warm starts: step k starts from step k of the previous cycle plus the correction its
+    # step k−1 needed (module docstring); False: from step k of the previous cycle as it is
+    predictor: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,7 +177,12 @@ def run_cycle(
         inp = StepInput(load=np.asarray(load[k], float), omega=np.asarray(omega[k], float),
                         h_static=_static_at(h_static, k), h_old=h_prev, dt=dt)
         if previous is not None:
-            guess = _PrevStep(previous.p[k], previous.e[k])
+            if settings.predictor and sols:
+                # the correction step k−1 needed, carried to step k (module docstring)
+                guess = _PrevStep(previous.p[k] + (sols[-1].p - previous.p[k - 1]),
+                                  previous.e[k] + (sols[-1].e - previous.e[k - 1]))
+            else:
+                guess = _PrevStep(previous.p[k], previous.e[k])
         if prev_inp is None and previous is not None:
             prev_inp = StepInput(load=np.asarray(load[k - 1], float),
                                  omega=np.asarray(omega[k - 1], float),

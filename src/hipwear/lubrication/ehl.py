@@ -286,12 +286,17 @@ class EHLSolver:
         return eps, deps, eta
 
     # --- the NCP residual ------------------------------------------------------------------
-    def _evaluate(self, inp, p, e, ut, up, speed, scales):
+    def _evaluate(self, inp, p, e, ut, up, speed, scales, film=None):
+        """The NCP residual at ``(p, e)``; ``film`` = ``(h, d, eps, deps, eta)`` already
+        computed at that iterate saves the deformation and the viscosity."""
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(e))):
             raise ConvergenceError("the Newton iterate became non-finite", [],
                                    dict(load=np.asarray(inp.load), dt=float(inp.dt)))
-        h, d = self.film(inp, p, e)
-        eps, deps, eta = self._eps(h, speed)
+        if film is None:
+            h, d = self.film(inp, p, e)
+            eps, deps, eta = self._eps(h, speed)
+        else:
+            h, d, eps, deps, eta = film
         lres = reynolds.residual(self.geom, p, h, eps, ut, up, inp.h_old, inp.dt,
                                  self.settings.couette_scheme)
         s_l, s_h = scales
@@ -366,10 +371,10 @@ class EHLSolver:
         elif slot is not None:
             self._precond = self._slots.get(slot)
 
-        h, _ = self.film(inp, p, e)
-        eps, deps, _ = self._eps(h, speed)
+        h, d = self.film(inp, p, e)
+        eps, deps, eta = self._eps(h, speed)
         scales, jac, bk = self._scales(inp, p, h, eps, deps, ut, up)
-        ev = self._evaluate(inp, p, e, ut, up, speed, scales)
+        ev = self._evaluate(inp, p, e, ut, up, speed, scales, film=(h, d, eps, deps, eta))
         if dry:
             ev["a"][:] = np.inf
             ev["phi"] = np.minimum(p, ev["c"])
