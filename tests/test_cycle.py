@@ -130,6 +130,30 @@ def test_step_preconditioners_change_cost_not_solution(periodic):
     np.testing.assert_allclose(slots.h_min, chained.h_min, rtol=1e-4)
 
 
+def test_the_predictor_changes_cost_not_solution(periodic):
+    """Warm starts with the correction of the step before (CycleSettings.predictor): on
+    surfaces shifted by 1 nm the shift is an eccentricity change that the predictor carries
+    from step to step, so the re-run needs fewer Newton iterations than starting every step
+    from the previous cycle as it is; both meet the solver's tolerance, so their films agree
+    to its conditioned image (bounded at 1e-4 as above)."""
+    model, cyc = periodic
+    s = model.samples
+    solver = model.solver
+    out = {}
+    for on in (False, True):
+        solver.reset()
+        first = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 1e-9, model.cold,
+                          cyc, CycleSettings(predictor=on))
+        again = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 2e-9, model.cold,
+                          first, CycleSettings(predictor=on))
+        out[on] = again
+    plain, predicted = out[False], out[True]
+    assert predicted.iterations[0] == plain.iterations[0]  # step 0 has no step before it
+    assert predicted.iterations.sum() < plain.iterations.sum()
+    np.testing.assert_allclose(predicted.h, plain.h, rtol=1e-4)
+    np.testing.assert_allclose(predicted.h_min, plain.h_min, rtol=1e-4)
+
+
 def test_the_distributive_preconditioner_is_the_truncated_product_with_the_laplacian(periodic):
     """SolverSettings.preconditioner = "distributive": its matrix is J R truncated to the
     radius-2 diamond, J the Jacobian the truncated preconditioner uses untruncated (a box
