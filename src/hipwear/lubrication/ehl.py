@@ -94,8 +94,11 @@ class SolverSettings:
     gmres_rtol: float = 1e-3
     # inexact Newton: near convergence the linear solve need only reduce the residual by about
     # forcing × (tolerance / residual), not by gmres_rtol (which is the tightest it is asked
-    # for); the relative tolerance is clipped to [gmres_rtol, 0.1]; 0 turns this off
-    gmres_forcing: float = 0.1
+    # for); the relative tolerance is clipped to [gmres_rtol, 0.1]; 0 turns this off. 0.3
+    # rather than 0.1 (session 6, warm ProSim cycle with the predictor): Krylov products per
+    # step 5.1 → 4.0 at 64², 6.1 → 4.2 at 128², Newton iterations unchanged, films within
+    # 2e-5 (both meet the same tolerances); 1.0 costs Newton iterations (1.03 → 1.18 at 64²)
+    gmres_forcing: float = 0.3
     gmres_maxiter: int = 200
     # 1: first-order upwind (default). 2: minmod-limited second-order upwind; experimental: on
     # coarse grids it can settle on the boundary-film branch (h = h_b over the whole contact)
