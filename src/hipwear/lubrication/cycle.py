@@ -15,7 +15,7 @@ the last step of the cycle before, which makes the converged cycle periodic.
   ``(p, e)_k^prev + ((p, e)_{k−1} − (p, e)_{k−1}^prev)``: what moved the solution at the step
   before (a surface change seen as an eccentricity shift, a start-film change still decaying)
   mostly moves it at this one too (the pressure is clipped at 0 by the solver). Measured
-  (session 6, paper numerics, 64²): deformation evaluations per wear update −10 to −30 % over
+  (session 6, paper numerics, 64²): deformation evaluations per wear update −1 to −30 % over
   the first six updates; the benchmark's warm cycle on surfaces shifted by 1 nm 2.11 → 1.01
   Newton iterations per step. The converged films differ by the solver's tolerance (5e-6).
 * A cycle is periodic when it ends in the state it started from: the film of its last step
