@@ -42,9 +42,15 @@ def bench(n: int, updates: int) -> dict:
     tail = times[-3:]
     measured = todo == sim.n_updates
     total = t_build + sum(times) + (sim.n_updates - todo) * sum(tail) / len(tail)
+    steps = [r.get("steps_solved") for r in st.records]
+    # the cost of a solved step in the last three updates, their factorisations included: the
+    # warm-started step of a real run (bench_ehl's warm cycle is a 1 nm shift, an easier case)
+    tail_steps = [k for k in steps[-3:] if k]
+    step_wu = (sum(tail) / sum(tail_steps) / wu if len(tail_steps) == len(tail)
+               else float("nan"))
     return {"n": n, "work_unit_s": wu, "build_s": t_build, "update_s": times,
             "cycles_to_periodic": [r["cycles_to_periodic"] for r in st.records],
-            "steps_solved": [r.get("steps_solved") for r in st.records],
+            "steps_solved": steps, "late_step_wu": step_wu,
             "measured": measured, "run_s": total, "run_wu": total / wu,
             "n_updates": sim.n_updates, "updates_run": todo}
 
@@ -66,7 +72,8 @@ def main() -> None:
         steps = r["steps_solved"]
         print(f"{n}²: WU {r['work_unit_s'] * 1e3:.3f} ms; updates [{ups}{more}] s; cycles per "
               f"update: mean {sum(cyc) / len(cyc):.2f} (first {cyc[:6]}); steps solved per "
-              f"update: first {steps[:6]}; 2 Mc run "
+              f"update: first {steps[:6]}; a solved step of the last three updates "
+              f"{r['late_step_wu']:.0f} WU; 2 Mc run "
               f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU ({how})", flush=True)
     if a.json:
         with open(a.json, "w") as fh:
