@@ -225,6 +225,77 @@ def test_the_distributive_preconditioner_is_the_truncated_product_with_the_lapla
     np.testing.assert_allclose(out["distributive"].h, out["truncated"].h, rtol=1e-4)
 
 
+def test_the_diamond_truncation_is_the_box_one_without_its_corners(periodic):
+    """SolverSettings.truncation_shape = "diamond": the preconditioner's matrix equals the
+    default (box) one on the offsets with |di| + |dj| ≤ r and is zero on the box's corners,
+    its LU factors have fewer entries, and a warm cycle gives the same films to the
+    solver's tolerance (the bound of the predictor test above)."""
+    import dataclasses
+
+    from hipwear.lubrication import ehl
+
+    model, cyc = periodic
+    s = model.samples
+    solver = model.solver
+    original = solver.settings
+    captured, built = [], {}
+
+    class Keep(ehl._Preconditioner):
+        def __init__(self, m_pp, *a, **kw):
+            super().__init__(m_pp, *a, **kw)
+            self.matrix = m_pp.toarray()
+
+    build = solver._build_preconditioner
+    plain = ehl._Preconditioner
+    try:
+        solver._build_preconditioner = lambda *a: (captured.append(a), build(*a))[1]
+        k = cyc.n_steps // 2
+        inp = ehl.StepInput(s.load[k], s.omega[k], model.h_static() + 1e-9, cyc.h[k - 1],
+                            s.dt)
+        solver.solve(inp, cyc.p[k], cyc.e[k], reuse_preconditioner=False)
+        ehl._Preconditioner = Keep
+        for shape in ("box", "diamond"):
+            solver.settings = dataclasses.replace(original, truncation_shape=shape)
+            solver._box_kernel = None
+            built[shape] = solver._build_truncated(*captured[0])
+    finally:
+        ehl._Preconditioner = plain
+        solver._build_preconditioner = build
+        solver.settings = original
+        solver._box_kernel = None
+    m_box, m_dia = built["box"].matrix, built["diamond"].matrix
+    ii, jj = solver._offset_i, solver._offset_j
+    dist1 = np.abs(ii[:, None] - ii[None, :]) + np.abs(jj[:, None] - jj[None, :])
+    np.testing.assert_array_equal(m_dia, np.where(dist1 <= 1, m_box, 0.0))
+    assert np.count_nonzero(m_box[dist1 == 2]) > 0  # the corners the diamond drops
+
+    def entries(pre):
+        return pre.lu.L.nnz + pre.lu.U.nnz
+
+    assert entries(built["diamond"]) < entries(built["box"])
+
+    out = {}
+    try:
+        for shape in ("box", "diamond"):
+            solver.settings = dataclasses.replace(original, truncation_shape=shape)
+            solver.reset()
+            out[shape] = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 1e-9,
+                                   model.cold, cyc)
+    finally:
+        solver.settings = original
+        solver.reset()
+    np.testing.assert_allclose(out["diamond"].h, out["box"].h, rtol=1e-4)
+
+
+def test_an_unknown_truncation_shape_is_refused_by_name():
+    from hipwear.lubrication.ehl import SolverSettings
+
+    with pytest.raises(ValueError, match="truncation_shape = 'star'.*allowed: 'box'"):
+        SolverSettings(truncation_shape="star")
+    with pytest.raises(ValueError, match="truncation = 0"):
+        SolverSettings(truncation=0)
+
+
 def test_an_unknown_preconditioner_is_refused_by_name():
     from hipwear.lubrication.ehl import SolverSettings
 

@@ -86,6 +86,10 @@ class SolverSettings:
     # on the ProSim cycle at 64²: radii 1–4 need the same GMRES iterations (what they miss is
     # the elastic far field), and radius 1 factorises and solves fastest
     truncation: int = 1
+    # the shape of that stencil: "box" (max(|di|, |dj|) ≤ r, 9 points at r = 1) or "diamond"
+    # (|di| + |dj| ≤ r, 5 points at r = 1: the Reynolds operator's own pattern, so a cheaper
+    # factorisation and a slightly weaker preconditioner; NOTES.md, session 7)
+    truncation_shape: str = "box"
     # "truncated": J truncated to the box of radius ``truncation``. "distributive": J R
     # truncated to the radius-2 diamond, R the index-space Laplacian on the coupled columns,
     # and J⁻¹ ≈ R M⁻¹ (see _build_distributive): fewer Krylov iterations, a larger LU; faster
@@ -116,6 +120,12 @@ class SolverSettings:
         if self.preconditioner not in ("truncated", "distributive"):
             raise ValueError(f"solver: preconditioner = {self.preconditioner!r}; allowed: "
                              f"'truncated', 'distributive'")
+        if self.truncation_shape not in ("box", "diamond"):
+            raise ValueError(f"solver: truncation_shape = {self.truncation_shape!r}; allowed: "
+                             f"'box', 'diamond'")
+        if not (isinstance(self.truncation, int) and self.truncation >= 1):
+            raise ValueError(f"solver: truncation = {self.truncation!r}; must be an integer "
+                             f"≥ 1 (cells)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -801,18 +811,19 @@ class EHLSolver:
     def _build_truncated(self, jac, coupled, s_l, s_h, rey, cav, con):
         # Only rows whose film derivative matters (elastically coupled Reynolds rows) and the
         # contact rows carry the truncated influence stencil; elsewhere the 5-point operator.
-        # As a stencil on the box of radius r:
+        # As a stencil on the box (or diamond) of radius r:
         #   M[o] = −s_L rey (A[o] + sel Σ_s B_s K(o − s)) + cav δ_o0 + s_h con K(o)
         # (the same entries as trunc_r(diag(−s_L rey)(A + diag(sel) B K) + …), built without
         # sparse products), stored CSR; SuperLU factorises its transpose (CSC of the same
         # arrays) and solves with trans="T".
         r = self.settings.truncation
         shape = self.grid.shape
-        box = reynolds.box_offsets(r)
-        if self._box_kernel is None or self._box_kernel[0] != (r, jac.offsets_b):
+        kind = self.settings.truncation_shape
+        box = (reynolds.diamond_offsets if kind == "diamond" else reynolds.box_offsets)(r)
+        if self._box_kernel is None or self._box_kernel[0] != (r, kind, jac.offsets_b):
             k_os = np.array([[self.kernel[shape[0] - 1 + oi - si, shape[1] - 1 + oj - sj]
                               for (si, sj) in jac.offsets_b] for (oi, oj) in box])
-            self._box_kernel = ((r, jac.offsets_b), k_os, self._kernel_at(box))
+            self._box_kernel = ((r, kind, jac.offsets_b), k_os, self._kernel_at(box))
         _, k_os, k_o = self._box_kernel
         sel = (rey & coupled).reshape(shape)
         nb = len(jac.offsets_b)

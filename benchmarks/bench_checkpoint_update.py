@@ -1,0 +1,110 @@
+"""Whole wear updates from a run's checkpoint, for solver variants side by side, in seconds and
+DC-FFT work units.
+
+    python benchmarks/bench_checkpoint_update.py CHECKPOINT --config SCENARIO.toml
+        [--variants "truncation_shape=box;truncation_shape=diamond"] [--repeat 2] [--json FILE]
+
+Each variant (``;``-separated; each a ``,``-separated list of ``SolverSettings`` fields, e.g.
+``truncation_shape=diamond,gmres_forcing=0.1``; an empty one is the default) runs the wear
+update that follows the checkpoint (``Simulation.step`` on the loaded state, exactly what
+``hipwear resume`` does next), the stored factorisations cleared first, as at every update.
+``--repeat`` runs the list that many times, interleaved, to show the noise. The scenario must
+be the run's own (its ``scenario.toml``): the checkpoint's mesh, gait and cup.
+Reported per update: wall time, deformation evaluations, the time spent building (factorising)
+preconditioners, steps solved, and the cup volume after it (the variants must agree to the
+solver's tolerance).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from hipwear.config import load_scenario  # noqa: E402
+from hipwear.elasticity import time_work_unit  # noqa: E402
+from hipwear.lubrication import ehl  # noqa: E402
+from hipwear.model import build_model  # noqa: E402
+from hipwear.simulation import Simulation, load_checkpoint  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("checkpoint")
+    ap.add_argument("--config", required=True, help="the run's scenario.toml")
+    ap.add_argument("--variants", default="truncation_shape=box;truncation_shape=diamond")
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    sc = load_scenario(a.config)
+    m = build_model(sc)
+    sim = Simulation(m)
+    st0 = load_checkpoint(a.checkpoint)
+    if st0.finished:
+        raise SystemExit(f"{a.checkpoint}: the run is finished; no update follows it")
+    nt, nph = m.grid.shape
+    wu = time_work_unit(nt, nph, repeats=20)
+
+    # instrumentation only: count deformations and time the factorisations
+    count = [0]
+    deform = m.solver.deform
+
+    def counted(x):
+        count[0] += 1
+        return deform(x)
+
+    m.solver.deform = counted
+    lu_s = [0.0]
+    init = ehl._Preconditioner.__init__
+
+    def timed(self, *args, **kw):
+        t = time.perf_counter()
+        init(self, *args, **kw)
+        lu_s[0] += time.perf_counter() - t
+
+    ehl._Preconditioner.__init__ = timed
+    default = m.solver.settings
+    fields = {f.name: f.type for f in dataclasses.fields(default)}
+
+    def settings(variant: str):
+        kw = {}
+        for item in filter(None, (x.strip() for x in variant.split(","))):
+            key, _, value = item.partition("=")
+            if key not in fields:
+                raise SystemExit(f"--variants: {key!r} is not a SolverSettings field; "
+                                 f"allowed: {', '.join(fields)}")
+            kind = type(getattr(default, key))
+            kw[key] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(value)
+        return dataclasses.replace(default, **kw)
+
+    variants = [v.strip() for v in a.variants.split(";")]
+    plan = [(v, settings(v)) for v in variants] * max(a.repeat, 1)
+    rows = []
+    for name, chosen in plan:
+        shape = name or "default"
+        m.solver.settings = chosen
+        m.solver.reset()
+        c0, l0, t0 = count[0], lu_s[0], time.perf_counter()
+        st = sim.step(st0)
+        dt = time.perf_counter() - t0
+        r = st.records[-1]
+        row = {"variant": shape, "update": r["update"], "seconds": dt, "wu": dt / wu,
+               "deformations": count[0] - c0, "lu_seconds": lu_s[0] - l0,
+               "steps_solved": r["steps_solved"], "cycles": r["cycles_to_periodic"],
+               "cup_volume": r["cup_volume"], "total_rate": r["cup_rate"] + r["head_rate"]}
+        rows.append(row)
+        print(f"{nt}x{nph} {shape}: update {r['update'] + 1}: {dt:.1f} s = {dt / wu:.3g} WU "
+              f"(WU {wu * 1e3:.2f} ms); {row['deformations']} deformations; factorising "
+              f"{row['lu_seconds']:.1f} s; {r['steps_solved']} steps solved; cup volume "
+              f"{r['cup_volume']:.7e} m³", flush=True)
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump({"work_unit_s": wu, "updates": rows}, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
