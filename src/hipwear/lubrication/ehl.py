@@ -201,6 +201,9 @@ def _release_freed_memory() -> None:
 _MALLOC_TRIM = None
 
 
+_LU_PANEL_SIZE = 4  # SuperLU's panel width (columns); see _Preconditioner
+
+
 class _Preconditioner:
     """LU of the sparse approximate Jacobian, bordered with the three load rows."""
 
@@ -209,8 +212,10 @@ class _Preconditioner:
         # the CSR arrays of M are the CSC arrays of Mᵀ: factorise Mᵀ, solve with trans="T"
         mt = sp.csc_matrix((m_pp.data, m_pp.indices, m_pp.indptr), shape=m_pp.shape[::-1])
         # minimum degree on Mᵀ + M: the pattern is structurally symmetric; 40 % less fill than
-        # COLAMD at 128² (measured), so cheaper factorisations and solves
-        self.lu = spla.splu(mt, permc_spec="MMD_AT_PLUS_A")
+        # COLAMD at 128² (measured), so cheaper factorisations and solves. A SuperLU panel of
+        # 4 columns instead of the default: the same factors (to rounding), factorised 12 %
+        # (64²), 17 % (128²) and 22 % (256²) faster (session 7, NOTES.md)
+        self.lu = spla.splu(mt, permc_spec="MMD_AT_PLUS_A", panel_size=_LU_PANEL_SIZE)
         self.e_cols = e_cols
         self.g_rows = g_rows
         self.x_e = self.lu.solve(e_cols, trans="T")
