@@ -258,8 +258,11 @@ def test_sweep_equals_serial_runs_and_failures_stay_per_case(client, tmp_path):
 
 
 def test_interrupted_sweep_resumes_without_recomputing(client, tmp_path):
-    spec = sweep_spec_from_dict(_spec(
-        {"bearing.radial_clearance": [22e-6, 25e-6, 28e-6, 31e-6]}, mode="zip"))
+    # six cases on two workers: interrupted after the first finishes, at most the two then
+    # running (and one a worker may already have taken) finish on their own, so some never
+    # start (with four, a busy machine let all four finish before the interrupt: flaky)
+    values = [22e-6, 25e-6, 28e-6, 31e-6, 34e-6, 37e-6]
+    spec = sweep_spec_from_dict(_spec({"bearing.radial_clearance": values}, mode="zip"))
     out = tmp_path / "sw"
 
     def interrupt(p):
@@ -281,7 +284,7 @@ def test_interrupted_sweep_resumes_without_recomputing(client, tmp_path):
     assert 1 <= len(finished) < len(cases)
 
     res = run_sweep(spec, out, client)
-    assert [r["status"] for r in res.records] == ["ok"] * 4
+    assert [r["status"] for r in res.records] == ["ok"] * len(values)
     for c, r in zip(res.cases, res.records):
         d = out / "cases" / c.key
         if c.index in finished:
@@ -295,11 +298,11 @@ def test_interrupted_sweep_resumes_without_recomputing(client, tmp_path):
     assert 1 <= res.ran <= len(cases) - len(finished)
     ds = res.dataset
     assert ds["total_volume"].dims == ("case",)
-    assert list(ds["bearing.radial_clearance"].values) == [22e-6, 25e-6, 28e-6, 31e-6]
+    assert list(ds["bearing.radial_clearance"].values) == values
     assert np.all(np.isfinite(ds["total_volume"].values))
     # and once more: nothing runs at all
     again = run_sweep(spec, out, client)
-    assert again.ran == 0 and again.reused == 4
+    assert again.ran == 0 and again.reused == len(values)
     assert np.array_equal(again.dataset["total_volume"].values, ds["total_volume"].values)
 
 
