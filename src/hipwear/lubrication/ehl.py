@@ -88,7 +88,9 @@ class SolverSettings:
     truncation: int = 1
     # the shape of that stencil: "box" (max(|di|, |dj|) ≤ r, 9 points at r = 1) or "diamond"
     # (|di| + |dj| ≤ r, 5 points at r = 1: the Reynolds operator's own pattern, so a cheaper
-    # factorisation and a slightly weaker preconditioner; NOTES.md, session 7)
+    # factorisation and a slightly weaker preconditioner). Measured on whole 256² wear
+    # updates: no gain (+15 % deformations eat the cheaper factorisations; NOTES.md, session
+    # 7), so not the default
     truncation_shape: str = "box"
     # "truncated": J truncated to the box of radius ``truncation``. "distributive": J R
     # truncated to the radius-2 diamond, R the index-space Laplacian on the coupled columns,
