@@ -68,7 +68,7 @@ def main() -> None:
 
     ehl._Preconditioner.__init__ = timed
     default = m.solver.settings
-    fields = {f.name: f.type for f in dataclasses.fields(default)}
+    fields = [f.name for f in dataclasses.fields(default)]
 
     def settings(variant: str):
         kw = {}
@@ -85,19 +85,19 @@ def main() -> None:
     plan = [(v, settings(v)) for v in variants] * max(a.repeat, 1)
     rows = []
     for name, chosen in plan:
-        shape = name or "default"
+        label = name or "default"
         m.solver.settings = chosen
         m.solver.reset()
         c0, l0, t0 = count[0], lu_s[0], time.perf_counter()
         st = sim.step(st0)
         dt = time.perf_counter() - t0
         r = st.records[-1]
-        row = {"variant": shape, "update": r["update"], "seconds": dt, "wu": dt / wu,
+        row = {"variant": label, "update": r["update"], "seconds": dt, "wu": dt / wu,
                "deformations": count[0] - c0, "lu_seconds": lu_s[0] - l0,
                "steps_solved": r["steps_solved"], "cycles": r["cycles_to_periodic"],
                "cup_volume": r["cup_volume"], "total_rate": r["cup_rate"] + r["head_rate"]}
         rows.append(row)
-        print(f"{nt}x{nph} {shape}: update {r['update'] + 1}: {dt:.1f} s = {dt / wu:.3g} WU "
+        print(f"{nt}x{nph} {label}: update {r['update'] + 1}: {dt:.1f} s = {dt / wu:.3g} WU "
               f"(WU {wu * 1e3:.2f} ms); {row['deformations']} deformations; factorising "
               f"{row['lu_seconds']:.1f} s; {r['steps_solved']} steps solved; cup volume "
               f"{r['cup_volume']:.7e} m³", flush=True)

@@ -155,6 +155,27 @@ def test_the_predictor_changes_cost_not_solution(periodic):
     np.testing.assert_allclose(predicted.h_min, plain.h_min, rtol=1e-4)
 
 
+def _warm_cycles(model, cyc, field, values):
+    """The cycle re-run on surfaces 1 nm further out, warm-started from ``cyc``, once per value
+    of the ``SolverSettings`` field ``field`` (fresh factorisations each time)."""
+    import dataclasses
+
+    s = model.samples
+    solver = model.solver
+    original = solver.settings
+    out = {}
+    try:
+        for v in values:
+            solver.settings = dataclasses.replace(original, **{field: v})
+            solver.reset()
+            out[v] = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 1e-9,
+                               model.cold, cyc)
+    finally:
+        solver.settings = original
+        solver.reset()
+    return out
+
+
 def test_the_distributive_preconditioner_is_the_truncated_product_with_the_laplacian(periodic):
     """SolverSettings.preconditioner = "distributive": its matrix is J R truncated to the
     radius-2 diamond, J the Jacobian the truncated preconditioner uses untruncated (a box
@@ -212,16 +233,7 @@ def test_the_distributive_preconditioner_is_the_truncated_product_with_the_lapla
     scale = np.abs(expected).max(axis=1, keepdims=True) + 1e-300
     np.testing.assert_allclose(m_dist / scale, expected / scale, rtol=0, atol=1e-12)
 
-    out = {}
-    try:
-        for kind in ("truncated", "distributive"):
-            solver.settings = dataclasses.replace(original, preconditioner=kind)
-            solver.reset()
-            out[kind] = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 1e-9,
-                                  model.cold, cyc)
-    finally:
-        solver.settings = original
-        solver.reset()
+    out = _warm_cycles(model, cyc, "preconditioner", ("truncated", "distributive"))
     np.testing.assert_allclose(out["distributive"].h, out["truncated"].h, rtol=1e-4)
 
 
@@ -256,13 +268,11 @@ def test_the_diamond_truncation_is_the_box_one_without_its_corners(periodic):
         ehl._Preconditioner = Keep
         for shape in ("box", "diamond"):
             solver.settings = dataclasses.replace(original, truncation_shape=shape)
-            solver._box_kernel = None
             built[shape] = solver._build_truncated(*captured[0])
     finally:
         ehl._Preconditioner = plain
         solver._build_preconditioner = build
         solver.settings = original
-        solver._box_kernel = None
     m_box, m_dia = built["box"].matrix, built["diamond"].matrix
     ii, jj = solver._offset_i, solver._offset_j
     dist1 = np.abs(ii[:, None] - ii[None, :]) + np.abs(jj[:, None] - jj[None, :])
@@ -274,16 +284,7 @@ def test_the_diamond_truncation_is_the_box_one_without_its_corners(periodic):
 
     assert entries(built["diamond"]) < entries(built["box"])
 
-    out = {}
-    try:
-        for shape in ("box", "diamond"):
-            solver.settings = dataclasses.replace(original, truncation_shape=shape)
-            solver.reset()
-            out[shape] = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 1e-9,
-                                   model.cold, cyc)
-    finally:
-        solver.settings = original
-        solver.reset()
+    out = _warm_cycles(model, cyc, "truncation_shape", ("box", "diamond"))
     np.testing.assert_allclose(out["diamond"].h, out["box"].h, rtol=1e-4)
 
 
