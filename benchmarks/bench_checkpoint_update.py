@@ -2,12 +2,15 @@
 DC-FFT work units.
 
     python benchmarks/bench_checkpoint_update.py CHECKPOINT --config SCENARIO.toml
-        [--variants "truncation_shape=box;truncation_shape=diamond"] [--repeat 2] [--json FILE]
+        [--variants ";carry=false"] [--repeat 2] [--json FILE]
 
 Each variant (``;``-separated; each a ``,``-separated list of ``SolverSettings`` fields, e.g.
-``truncation_shape=diamond,gmres_forcing=0.1``; an empty one is the default) runs the wear
-update that follows the checkpoint (``Simulation.step`` on the loaded state, exactly what
-``hipwear resume`` does next), the stored factorisations cleared first, as at every update.
+``truncation_shape=diamond,gmres_forcing=0.1``, or ``carry=false`` for
+``Simulation(keep_preconditioners=False)``; an empty one is the default) runs the wear update
+that follows the checkpoint (``Simulation.step`` on the loaded state, exactly what ``hipwear
+resume`` does next). The preconditioners the checkpoint carries are factorised first, outside
+the timing (``Simulation.prepare``), as a running process has them; a checkpoint written
+before session 8 carries none, and its update factorises them all, as every update did then.
 ``--repeat`` runs the list that many times, interleaved, to show the noise. The scenario must
 be the run's own (its ``scenario.toml``): the checkpoint's mesh, gait and cup.
 Reported per update: wall time, deformation evaluations, the time spent building (factorising)
@@ -36,7 +39,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("checkpoint")
     ap.add_argument("--config", required=True, help="the run's scenario.toml")
-    ap.add_argument("--variants", default="truncation_shape=box;truncation_shape=diamond")
+    ap.add_argument("--variants", default=";carry=false")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
@@ -72,22 +75,27 @@ def main() -> None:
 
     def settings(variant: str):
         kw = {}
+        carry = True
         for item in filter(None, (x.strip() for x in variant.split(","))):
             key, _, value = item.partition("=")
+            if key == "carry":
+                carry = value.lower() in ("1", "true", "yes")
+                continue
             if key not in fields:
                 raise SystemExit(f"--variants: {key!r} is not a SolverSettings field; "
                                  f"allowed: {', '.join(fields)}")
             kind = type(getattr(default, key))
             kw[key] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(value)
-        return dataclasses.replace(default, **kw)
+        return dataclasses.replace(default, **kw), carry
 
     variants = [v.strip() for v in a.variants.split(";")]
     plan = [(v, settings(v)) for v in variants] * max(a.repeat, 1)
     rows = []
-    for name, chosen in plan:
+    for name, (chosen, carry) in plan:
         label = name or "default"
         m.solver.settings = chosen
-        m.solver.reset()
+        sim.keep_preconditioners = carry
+        sim.prepare(st0)  # the checkpoint's preconditioners, factorised outside the timing
         c0, l0, t0 = count[0], lu_s[0], time.perf_counter()
         st = sim.step(st0)
         dt = time.perf_counter() - t0

@@ -65,6 +65,53 @@ def test_checkpoint_round_trip_and_wrong_scenario(tmp_path, tiny_run):
         load_checkpoint(tmp_path / "bad.npz")
 
 
+def _same_preconditioners(a, b):
+    assert a is not None and b is not None and sorted(a) == sorted(b)
+    for slot in a:
+        assert sorted(a[slot]) == sorted(b[slot])
+        for key in a[slot]:
+            assert np.array_equal(a[slot][key], b[slot][key]), (slot, key)
+
+
+def test_preconditioners_are_carried_and_a_restored_state_steps_exactly_alike(tmp_path,
+                                                                               tiny_run):
+    sc, sim, st = tiny_run
+    # every lubricated update leaves one preconditioner per instant of the cycle in the state
+    n_steps = sc.numerics.steps_per_cycle
+    assert st.preconditioners is not None and sorted(st.preconditioners) == list(range(n_steps))
+    # ... which the checkpoint keeps exactly
+    h = scenario_hash(sc)
+    sc2 = _scenario({"numerics": {"total_cycles": 2_000_000}})  # two updates more to go
+    sim2 = Simulation(build_model(sc2))
+    s1 = sim2.step(sim2.step(sim2.initial_state()))
+    path = save_checkpoint(s1, tmp_path / "checkpoint.npz", h)
+    back = load_checkpoint(path, h)
+    _same_preconditioners(back.preconditioners, s1.preconditioners)
+    # the next update in this process (live factorisations) and in a fresh one that
+    # refactorises the stored matrices (a resumed run) agree bit for bit
+    live = sim2.step(s1)
+    sim3 = Simulation(build_model(sc2))
+    f0 = sim3.model.solver.factorizations
+    sim3.prepare(back)
+    assert sim3.model.solver.factorizations - f0 == n_steps  # all refactorised
+    resumed = sim3.step(back)
+    assert np.array_equal(resumed.w_cup, live.w_cup)
+    assert np.array_equal(resumed.w_head, live.w_head)
+    assert np.array_equal(resumed.warm_h, live.warm_h)
+    _same_preconditioners(resumed.preconditioners, live.preconditioners)
+    # carrying them changes the answer only within the cycle's tolerances: each step is
+    # solved to 1e-6 in pressure and the cycle to a periodicity of 1e-3 in film, and the
+    # λ-law wear goes as h^-2.24, so the update's wear may differ by ≈ 2.24e-3 at most
+    fresh = Simulation(build_model(sc2), keep_preconditioners=False)
+    f0 = fresh.model.solver.factorizations
+    plain = fresh.step(back)
+    assert plain.preconditioners is None
+    assert fresh.model.solver.factorizations - f0 >= n_steps  # factorised afresh
+    d_live = live.records[-1]["cup_volume"] - s1.records[-1]["cup_volume"]
+    d_plain = plain.records[-1]["cup_volume"] - s1.records[-1]["cup_volume"]
+    assert d_plain == pytest.approx(d_live, rel=2.5e-3)
+
+
 def test_crash_while_writing_keeps_the_last_checkpoint(tmp_path, tiny_run, monkeypatch):
     sc, sim, st = tiny_run
     path = tmp_path / "checkpoint.npz"

@@ -13,8 +13,18 @@ The loop is pure: it takes and returns :class:`SimulationState` objects and call
 ``on_update(state)`` after every update, which is where the caller checkpoints. Results depend
 on ``k_w × cycles`` only (for the lubricated law): the state records both.
 
-Determinism: each cycle starts from a fresh preconditioner, so a run resumed from a checkpoint
-repeats the uninterrupted run exactly.
+Preconditioners across updates: the solver keeps one factorised preconditioner per instant of
+the cycle (``SolverSettings.step_preconditioners``) and refreshes one only where GMRES needs
+more than ``refresh_after`` iterations with it. They are carried from one update to the next
+(the surfaces move by one update's wear, nanometres): measured on the paper's numerics at 128²,
+a later update took 11.8 s with them against 23.3 s with 107 fresh factorisations, with fewer
+deformation evaluations (1 662 against 1 757; NOTES.md, session 8). The matrices they were
+factorised from are part of the state (``SimulationState.preconditioners``) and of the
+checkpoint, so ``step`` is a function of its state alone: given a state this process did not
+just produce (a resumed run, a benchmark repeating an update), it refactorises them first
+(SuperLU is deterministic), and a run resumed from a checkpoint repeats the uninterrupted run
+exactly. ``Simulation(model, keep_preconditioners=False)`` factorises afresh at every update
+(the behaviour up to session 7).
 """
 
 from __future__ import annotations
@@ -70,6 +80,9 @@ class SimulationState:
     first_cycle: dict | None = None  # per-step wear and section means of the first cycle
     last_cycle: dict | None = None
     seconds: float = 0.0
+    # the matrices of the solver's per-instant preconditioners after this update, by slot
+    # (EHLSolver.stored_preconditioners; module docstring); None: none carried
+    preconditioners: dict | None = None
 
     @property
     def finished(self) -> bool:
@@ -101,10 +114,12 @@ def _cycle_summary(model: Model, cyc: CycleResult | None, cw: wear_mod.CycleWear
 class Simulation:
     """The wear evolution of one scenario (``Simulation(model).run()``)."""
 
-    def __init__(self, model: Model, map_every: int = 1):
+    def __init__(self, model: Model, map_every: int = 1, keep_preconditioners: bool = True):
         self.model = model
         sc = model.scenario
         self.map_every = max(1, int(map_every))
+        self.keep_preconditioners = bool(keep_preconditioners)
+        self._live = None  # the preconditioners of the state this process last produced
         self.schedule = tuple(int(c) for c in sc.numerics.update_cycles)
         w = sc.wear
         if w.mode == "dry":
@@ -150,10 +165,25 @@ class Simulation:
                     state.warm_e + r * (state.warm_e - state.warm_prev_e),
                     np.maximum(state.warm_h + r * (state.warm_h - state.warm_prev_h),
                                0.5 * state.warm_h))
-        m.solver.reset()
+        self.prepare(state)
         cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold, prev,
                                  cycle_settings(m.scenario))
         return cyc, cyc.p, cyc.h
+
+    def prepare(self, state: SimulationState) -> None:
+        """Put the solver's per-instant preconditioners in the state ``state`` carries (module
+        docstring): nothing to do for the state this process just produced; otherwise the
+        stored matrices are factorised (or the store cleared). Called by :meth:`step`; a
+        benchmark calls it first to keep those factorisations out of its timing."""
+        solver = self.model.solver
+        if not (self.keep_preconditioners and solver.settings.step_preconditioners):
+            solver.reset()
+            self._live = None
+            return
+        if state.preconditioners is not None and state.preconditioners is self._live:
+            return
+        solver.restore(state.preconditioners or {})
+        self._live = state.preconditioners
 
     def _dry_cycle(self, state: SimulationState, h_static: np.ndarray):
         """Dry elastic contact at every step (the Archard baseline), by the active-set solve,
@@ -198,6 +228,7 @@ class Simulation:
         h_static = self.h_static(state)
         dry = isinstance(self.law, wear_mod.ArchardLaw)
         if dry:
+            m.solver.reset()  # its fall-back solves reuse the last factorisation: none carried
             cyc, p, h = self._dry_cycle(state, h_static)
         else:
             cyc, p, h = self._lubricated_cycle(state, h_static)
@@ -254,6 +285,10 @@ class Simulation:
         warm = dict(warm_p=cyc.p, warm_e=cyc.e, warm_h=getattr(cyc, "h", None),
                     warm_prev_p=state.warm_p, warm_prev_e=state.warm_e,
                     warm_prev_h=state.warm_h)
+        pre = None
+        if not dry and self.keep_preconditioners and m.solver.settings.step_preconditioners:
+            pre = m.solver.stored_preconditioners()
+        self._live = pre
         seconds = time.perf_counter() - t0
         rec["seconds"] = seconds
         return replace(
@@ -261,7 +296,7 @@ class Simulation:
             w_cup=w_cup, w_head=w_head, records=state.records + (rec,),
             maps_cup=maps_cup, maps_head=maps_head, map_updates=map_updates,
             first_cycle=state.first_cycle if state.first_cycle is not None else summary,
-            last_cycle=summary, seconds=state.seconds + seconds, **warm,
+            last_cycle=summary, seconds=state.seconds + seconds, preconditioners=pre, **warm,
         )
 
     def run(self, state: SimulationState | None = None,
@@ -319,6 +354,9 @@ def save_checkpoint(state: SimulationState, path: str | Path, scenario_hash: str
         if d is not None:
             for key, val in d.items():
                 arrays[f"{tag}.{key}"] = np.asarray(val)
+    for slot, d in (state.preconditioners or {}).items():
+        for key, val in d.items():
+            arrays[f"precond.{int(slot)}.{key}"] = np.asarray(val)
     meta = {
         "format": 1,
         "scenario_hash": scenario_hash,
@@ -327,6 +365,7 @@ def save_checkpoint(state: SimulationState, path: str | Path, scenario_hash: str
         "records": list(state.records),
         "map_updates": list(state.map_updates),
         "seconds": state.seconds,
+        "preconditioners": state.preconditioners is not None,
     }
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     def write(tmp):
@@ -356,6 +395,13 @@ def load_checkpoint(path: str | Path, scenario_hash: str | None = None) -> Simul
     for tag in ("first_cycle", "last_cycle"):
         d = {k.split(".", 1)[1]: v for k, v in data.items() if k.startswith(tag + ".")}
         cycles[tag] = d or None
+    pre = None
+    if meta.get("preconditioners"):
+        pre = {}
+        for key, val in data.items():
+            if key.startswith("precond."):
+                _, slot, name = key.split(".", 2)
+                pre.setdefault(int(slot), {})[name] = val
     return SimulationState(
         updates_done=int(meta["updates_done"]), cycles_done=int(meta["cycles_done"]),
         w_cup=data["w_cup"], w_head=data["w_head"], records=tuple(meta["records"]),
@@ -366,7 +412,7 @@ def load_checkpoint(path: str | Path, scenario_hash: str | None = None) -> Simul
         warm_prev_p=data.get("warm_prev_p"), warm_prev_e=data.get("warm_prev_e"),
         warm_prev_h=data.get("warm_prev_h"),
         first_cycle=cycles["first_cycle"], last_cycle=cycles["last_cycle"],
-        seconds=float(meta.get("seconds", 0.0)),
+        seconds=float(meta.get("seconds", 0.0)), preconditioners=pre,
     )
 
 

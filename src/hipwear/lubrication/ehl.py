@@ -218,6 +218,7 @@ class _Preconditioner:
         # 4 columns instead of the default: the same factors (to rounding), factorised 12 %
         # (64²), 17 % (128²) and 22 % (256²) faster (session 7, NOTES.md)
         self.lu = spla.splu(mt, permc_spec="MMD_AT_PLUS_A", panel_size=_LU_PANEL_SIZE)
+        self.m_pp = m_pp  # kept: what the factorisation is rebuilt from (EHLSolver.restore)
         self.e_cols = e_cols
         self.g_rows = g_rows
         self.x_e = self.lu.solve(e_cols, trans="T")
@@ -276,6 +277,42 @@ class EHLSolver:
         self._precond = None
         self._slots.clear()
         _release_freed_memory()
+
+    def stored_preconditioners(self) -> dict[int, dict[str, np.ndarray]]:
+        """The matrices the per-instant preconditioners (``slot``) were factorised from, by slot:
+        ``data``, ``indices``, ``indptr`` (CSR of M), ``e_cols``, and ``g_rows`` / ``right_*``
+        where they are not the defaults. With :meth:`restore` they rebuild the same
+        factorisations (SuperLU is deterministic), so a process that carries them on (a
+        resumed wear run) solves exactly what the one that made them would have. The arrays
+        are the preconditioners' own, not copies."""
+        out: dict[int, dict[str, np.ndarray]] = {}
+        for slot, pc in sorted(self._slots.items()):
+            d = dict(data=pc.m_pp.data, indices=pc.m_pp.indices, indptr=pc.m_pp.indptr,
+                     e_cols=pc.e_cols)
+            if pc.g_rows is not self.area_n:
+                d["g_rows"] = pc.g_rows
+            if pc.right is not None:
+                d.update(right_data=pc.right.data, right_indices=pc.right.indices,
+                         right_indptr=pc.right.indptr)
+            out[int(slot)] = d
+        return out
+
+    def restore(self, stored: dict[int, dict[str, np.ndarray]]) -> None:
+        """Replace the per-instant preconditioners by factorisations of ``stored`` (from
+        :meth:`stored_preconditioners`, possibly read back from a file); ``{}`` is
+        :meth:`reset`."""
+        self.reset()
+        n = self.n
+        for slot, d in stored.items():
+            m_pp = sp.csr_matrix((d["data"], d["indices"], d["indptr"]), shape=(n, n))
+            right = None
+            if "right_data" in d:
+                right = sp.csr_matrix((d["right_data"], d["right_indices"], d["right_indptr"]),
+                                      shape=(n, n))
+            g_rows = d.get("g_rows", self.area_n)
+            self.factorizations += 1
+            self._slots[int(slot)] = _Preconditioner(m_pp, np.asarray(d["e_cols"]), g_rows,
+                                                     right=right)
 
     # --- building blocks -------------------------------------------------------------------
     def _index_offsets(self):
