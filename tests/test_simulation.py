@@ -112,6 +112,29 @@ def test_preconditioners_are_carried_and_a_restored_state_steps_exactly_alike(tm
     assert d_plain == pytest.approx(d_live, rel=2.5e-3)
 
 
+def test_coarse_to_fine_start_of_the_first_update_agrees_with_the_cold_start(monkeypatch):
+    from hipwear.simulation import coarse_start_cycle
+
+    sc = _scenario({"numerics": {"n_theta": 32, "n_phi": 32}})
+    cold = Simulation(build_model(sc), coarse_start=0)
+    ref = cold.step(cold.initial_state())
+    sim = Simulation(build_model(sc), coarse_start=16)
+    colds = []
+    real = sim.model.solver.solve_cold
+    monkeypatch.setattr(sim.model.solver, "solve_cold", lambda *a, **k: colds.append(1)
+                        or real(*a, **k))
+    got = sim.step(sim.initial_state())
+    assert colds == []  # the 32² cycle started from the 16² one, not from a cold solve
+    # both periodic to 1e-3 in film, each step to 1e-6 in pressure; wear ∝ h^-2.24
+    for key in ("cup_rate", "head_rate"):
+        assert got.records[-1][key] == pytest.approx(ref.records[-1][key], rel=2.5e-3)
+    assert got.records[-1]["h_min"] == pytest.approx(ref.records[-1]["h_min"], rel=2.5e-3)
+    # no coarser mesh below the limit, or for an odd mesh
+    assert coarse_start_cycle(sim.model, 17) is None
+    odd = build_model(_scenario({"numerics": {"n_theta": 33, "n_phi": 32}}))
+    assert coarse_start_cycle(odd, 8) is None
+
+
 def test_crash_while_writing_keeps_the_last_checkpoint(tmp_path, tiny_run, monkeypatch):
     sc, sim, st = tiny_run
     path = tmp_path / "checkpoint.npz"

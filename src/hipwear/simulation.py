@@ -39,9 +39,11 @@ from pathlib import Path
 import numpy as np
 
 from . import wear as wear_mod
+from .config import override_scenario
+from .grid import bilinear_weights
 from .lubrication.cycle import CycleResult, run_periodic_cycle
 from .lubrication.ehl import ConvergenceError, StepInput
-from .model import Model, cycle_settings
+from .model import Model, build_model, cycle_settings
 from .results import atomic_write, load_peaks, ml_section
 
 __all__ = [
@@ -51,6 +53,10 @@ __all__ = [
     "load_checkpoint",
     "CheckpointError",
 ]
+
+
+# the coarsest mesh (cells per direction) a first update's coarse-to-fine start goes down to
+COARSE_START = 48
 
 
 class CheckpointError(ValueError):
@@ -114,11 +120,15 @@ def _cycle_summary(model: Model, cyc: CycleResult | None, cw: wear_mod.CycleWear
 class Simulation:
     """The wear evolution of one scenario (``Simulation(model).run()``)."""
 
-    def __init__(self, model: Model, map_every: int = 1, keep_preconditioners: bool = True):
+    def __init__(self, model: Model, map_every: int = 1, keep_preconditioners: bool = True,
+                 coarse_start: int = COARSE_START):
         self.model = model
         sc = model.scenario
         self.map_every = max(1, int(map_every))
         self.keep_preconditioners = bool(keep_preconditioners)
+        # the coarsest mesh (cells per direction) of the first update's coarse-to-fine start;
+        # 0: none (see coarse_start_cycle)
+        self.coarse_start = int(coarse_start)
         self._live = None  # the preconditioners of the state this process last produced
         self.schedule = tuple(int(c) for c in sc.numerics.update_cycles)
         w = sc.wear
@@ -166,8 +176,24 @@ class Simulation:
                     np.maximum(state.warm_h + r * (state.warm_h - state.warm_prev_h),
                                0.5 * state.warm_h))
         self.prepare(state)
+        settings = cycle_settings(m.scenario)
+        if prev is None and self.coarse_start:
+            # the first update: start every step from the periodic cycle of a coarser mesh
+            # instead of from a cold steady solve and a start-up march (coarse_start_cycle)
+            try:
+                prev = coarse_start_cycle(m, self.coarse_start)
+            except ConvergenceError:
+                prev = None
+            if prev is not None:
+                try:
+                    cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold,
+                                             prev, settings)
+                    return cyc, cyc.p, cyc.h
+                except ConvergenceError:
+                    m.solver.reset()  # fall back to the cold start below, from scratch
+                    prev = None
         cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold, prev,
-                                 cycle_settings(m.scenario))
+                                 settings)
         return cyc, cyc.p, cyc.h
 
     def prepare(self, state: SimulationState) -> None:
@@ -181,6 +207,7 @@ class Simulation:
             self._live = None
             return
         if state.preconditioners is not None and state.preconditioners is self._live:
+            solver.trim_memory()  # what the last update's refreshes freed (NOTES.md)
             return
         solver.restore(state.preconditioners or {})
         self._live = state.preconditioners
@@ -308,6 +335,57 @@ class Simulation:
             if on_update is not None:
                 on_update(state)
         return state
+
+
+def coarse_start_cycle(model: Model, coarsest: int = COARSE_START) -> _WarmCycle | None:
+    """A start for the first (unworn) cycle of ``model``: the periodic cycle of the same
+    scenario on the mesh halved in both directions, itself started this way while the halved
+    mesh has at least ``coarsest`` cells per direction, interpolated bilinearly to this mesh
+    (p, h per step; e as it is). ``None`` where the mesh is odd or halving it would go below
+    ``coarsest``. Raises :class:`ConvergenceError` if the coarse cycle fails.
+
+    The fine cycle started from it is solved to the full tolerances and tested for
+    periodicity as any other, so the start changes the result only within those tolerances
+    (``tests/test_simulation.py``). What it saves is the cold steady solve and the start-up
+    cycles on the fine mesh: the 256² cold step took 633 s (its Hertz guess is poor there and
+    it went through the fall-backs) and the 256² first update 1 174–1 567 s in session 7.
+    The coarse cycle is solved to a periodicity of 1e-2 at most: its discretisation error
+    (several per cent against the fine mesh) makes a tighter one pointless.
+    """
+    sc = model.scenario
+    nt, nph = model.grid.shape
+    if coarsest <= 0 or nt % 2 or nph % 2 or min(nt, nph) // 2 < coarsest:
+        return None
+    coarse = build_model(override_scenario(sc, {"numerics.n_theta": nt // 2,
+                                                "numerics.n_phi": nph // 2}))
+    s = coarse.samples
+    base = cycle_settings(sc)
+    settings = replace(base, periodicity_tolerance=max(base.periodicity_tolerance, 1e-2))
+    h_static = coarse.h_static()
+    prev = None
+    try:
+        prev = coarse_start_cycle(coarse, coarsest)
+    except ConvergenceError:
+        prev = None
+    cyc = None
+    if prev is not None:
+        try:
+            cyc = run_periodic_cycle(coarse.solver, s.load, s.omega, s.dt, h_static,
+                                     coarse.cold, prev, settings)
+        except ConvergenceError:
+            coarse.solver.reset()
+    if cyc is None:
+        cyc = run_periodic_cycle(coarse.solver, s.load, s.omega, s.dt, h_static, coarse.cold,
+                                 None, settings)
+    coarse.solver.reset()
+    th, ph = model.grid.mesh()
+    index, weight, _ = bilinear_weights(coarse.grid, th, ph)
+
+    def to_fine(f):
+        flat = f.reshape(len(f), -1)
+        return np.stack([np.sum(weight * x[index], axis=0).reshape(nt, nph) for x in flat])
+
+    return _WarmCycle(to_fine(cyc.p), np.array(cyc.e, float), to_fine(cyc.h))
 
 
 @dataclass(frozen=True, eq=False)

@@ -278,6 +278,12 @@ class EHLSolver:
         self._slots.clear()
         _release_freed_memory()
 
+    def trim_memory(self) -> None:
+        """Return the memory of freed factorisations to the system (glibc), keeping the
+        stored ones: a long run that carries them (no :meth:`reset`) calls it between
+        updates, where the refreshed factorisations leave freed blocks behind."""
+        _release_freed_memory()
+
     def stored_preconditioners(self) -> dict[int, dict[str, np.ndarray]]:
         """The matrices the per-instant preconditioners (``slot``) were factorised from, by slot:
         ``data``, ``indices``, ``indptr`` (CSR of M), ``e_cols``, and ``g_rows`` / ``right_*``
