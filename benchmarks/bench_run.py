@@ -1,14 +1,18 @@
 """Wall time of a 2 Mc wear run (paper numerics: 100 steps, 25 000 cycles per update, 80 updates)
 at a given mesh, in seconds and in work units.
 
-    python benchmarks/bench_run.py [--sizes 64,128] [--updates 6] [--json FILE]
+    python benchmarks/bench_run.py [--sizes 64,128] [--updates 6] [--fresh] [--json FILE]
 
 ``--updates 0`` runs all 80 updates and reports the measured wall time. With fewer, the run is
 extrapolated as build + measured updates + the remaining updates × the mean of the last three
 measured ones (the first updates include the cold start-up and the extra cycles before the
 warm start can be extrapolated, so they are not representative; later updates of the steady
 phase are often cheaper still, so the extrapolation errs high). Goal (issue 4): under 4 minutes
-at 128² and under 15 minutes at 256² on this 2-core machine.
+at 128² and under 15 minutes at 256² on this 2-core machine. ``--fresh`` runs as up to session 7
+(``Simulation(keep_preconditioners=False, coarse_start=0)``: every update factorises its
+preconditioners afresh, and the first starts cold on its own mesh), for a baseline measured
+in the same conditions. The work unit is timed before and after the run (contention shows as
+a difference).
 """
 
 from __future__ import annotations
@@ -26,11 +30,12 @@ from hipwear.model import build_model  # noqa: E402
 from hipwear.simulation import Simulation  # noqa: E402
 
 
-def bench(n: int, updates: int) -> dict:
+def bench(n: int, updates: int, fresh: bool = False) -> dict:
     sc = override_scenario(preset("paper"), {"numerics.n_theta": n, "numerics.n_phi": n})
     wu = time_work_unit(n, n, repeats=30)
     t0 = time.perf_counter()
-    sim = Simulation(build_model(sc))
+    kw = dict(keep_preconditioners=False, coarse_start=0) if fresh else {}
+    sim = Simulation(build_model(sc), **kw)
     t_build = time.perf_counter() - t0
     st = sim.initial_state()
     times = []
@@ -39,6 +44,7 @@ def bench(n: int, updates: int) -> dict:
         t = time.perf_counter()
         st = sim.step(st)
         times.append(time.perf_counter() - t)
+    wu_after = time_work_unit(n, n, repeats=30)
     tail = times[-3:]
     measured = todo == sim.n_updates
     total = t_build + sum(times) + (sim.n_updates - todo) * sum(tail) / len(tail)
@@ -48,7 +54,8 @@ def bench(n: int, updates: int) -> dict:
     tail_steps = [k for k in steps[-3:] if k]
     step_wu = (sum(tail) / sum(tail_steps) / wu if len(tail_steps) == len(tail)
                else float("nan"))
-    return {"n": n, "work_unit_s": wu, "build_s": t_build, "update_s": times,
+    return {"n": n, "fresh": fresh, "work_unit_s": wu, "work_unit_after_s": wu_after,
+            "build_s": t_build, "update_s": times,
             "cycles_to_periodic": [r["cycles_to_periodic"] for r in st.records],
             "steps_solved": steps, "late_step_wu": step_wu,
             "measured": measured, "run_s": total, "run_wu": total / wu,
@@ -59,21 +66,24 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", default="64,128")
     ap.add_argument("--updates", type=int, default=6, help="updates to run; 0 = all")
+    ap.add_argument("--fresh", action="store_true",
+                    help="no carried preconditioners, no coarse start (up to session 7)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     rows = []
     for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.updates)
+        r = bench(n, a.updates, a.fresh)
         rows.append(r)
         ups = ", ".join(f"{t:.1f}" for t in r["update_s"][:8])
         more = ", …" if len(r["update_s"]) > 8 else ""
         cyc = r["cycles_to_periodic"]
         how = "measured" if r["measured"] else f"extrapolated from {r['updates_run']} updates"
         steps = r["steps_solved"]
-        print(f"{n}²: WU {r['work_unit_s'] * 1e3:.3f} ms; updates [{ups}{more}] s; cycles per "
-              f"update: mean {sum(cyc) / len(cyc):.2f} (first {cyc[:6]}); steps solved per "
-              f"update: first {steps[:6]}; a solved step of the last three updates "
-              f"{r['late_step_wu']:.0f} WU; 2 Mc run "
+        print(f"{n}²{' (fresh)' if a.fresh else ''}: WU {r['work_unit_s'] * 1e3:.3f} ms "
+              f"(after: {r['work_unit_after_s'] * 1e3:.3f} ms); updates [{ups}{more}] s; "
+              f"cycles per update: mean {sum(cyc) / len(cyc):.2f} (first {cyc[:6]}); "
+              f"steps solved per update: first {steps[:6]}; a solved step of the last "
+              f"three updates {r['late_step_wu']:.0f} WU; 2 Mc run "
               f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU ({how})", flush=True)
     if a.json:
         with open(a.json, "w") as fh:

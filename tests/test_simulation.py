@@ -76,14 +76,15 @@ def _same_preconditioners(a, b):
 def test_preconditioners_are_carried_and_a_restored_state_steps_exactly_alike(tmp_path,
                                                                                tiny_run):
     sc, sim, st = tiny_run
-    # every lubricated update leaves one preconditioner per instant of the cycle in the state
+    assert st.finished and st.preconditioners is None  # no update follows: none kept
     n_steps = sc.numerics.steps_per_cycle
-    assert st.preconditioners is not None and sorted(st.preconditioners) == list(range(n_steps))
     # ... which the checkpoint keeps exactly
     h = scenario_hash(sc)
     sc2 = _scenario({"numerics": {"total_cycles": 2_000_000}})  # two updates more to go
     sim2 = Simulation(build_model(sc2))
     s1 = sim2.step(sim2.step(sim2.initial_state()))
+    # every lubricated update leaves one preconditioner per instant of the cycle in the state
+    assert s1.preconditioners is not None and sorted(s1.preconditioners) == list(range(n_steps))
     path = save_checkpoint(s1, tmp_path / "checkpoint.npz", h)
     back = load_checkpoint(path, h)
     _same_preconditioners(back.preconditioners, s1.preconditioners)

@@ -313,7 +313,9 @@ class Simulation:
                     warm_prev_p=state.warm_p, warm_prev_e=state.warm_e,
                     warm_prev_h=state.warm_h)
         pre = None
-        if not dry and self.keep_preconditioners and m.solver.settings.step_preconditioners:
+        if (not dry and not rec["final"] and self.keep_preconditioners
+                and m.solver.settings.step_preconditioners):
+            # (a finished run's checkpoint carries none: no update follows it)
             pre = m.solver.stored_preconditioners()
         self._live = pre
         seconds = time.perf_counter() - t0
