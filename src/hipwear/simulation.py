@@ -177,23 +177,13 @@ class Simulation:
                                0.5 * state.warm_h))
         self.prepare(state)
         settings = cycle_settings(m.scenario)
-        if prev is None and self.coarse_start:
-            # the first update: start every step from the periodic cycle of a coarser mesh
-            # instead of from a cold steady solve and a start-up march (coarse_start_cycle)
-            try:
-                prev = coarse_start_cycle(m, self.coarse_start)
-            except ConvergenceError:
-                prev = None
-            if prev is not None:
-                try:
-                    cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold,
-                                             prev, settings)
-                    return cyc, cyc.p, cyc.h
-                except ConvergenceError:
-                    m.solver.reset()  # fall back to the cold start below, from scratch
-                    prev = None
-        cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold, prev,
-                                 settings)
+        if prev is None:
+            # the first update: from the periodic cycle of a coarser mesh where there is one
+            # (coarse_start_cycle), else from a cold steady solve and a start-up march
+            cyc = _first_cycle(m, h_static, settings, self.coarse_start)
+        else:
+            cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold, prev,
+                                     settings)
         return cyc, cyc.p, cyc.h
 
     def prepare(self, state: SimulationState) -> None:
@@ -360,25 +350,9 @@ def coarse_start_cycle(model: Model, coarsest: int = COARSE_START) -> _WarmCycle
         return None
     coarse = build_model(override_scenario(sc, {"numerics.n_theta": nt // 2,
                                                 "numerics.n_phi": nph // 2}))
-    s = coarse.samples
     base = cycle_settings(sc)
     settings = replace(base, periodicity_tolerance=max(base.periodicity_tolerance, 1e-2))
-    h_static = coarse.h_static()
-    prev = None
-    try:
-        prev = coarse_start_cycle(coarse, coarsest)
-    except ConvergenceError:
-        prev = None
-    cyc = None
-    if prev is not None:
-        try:
-            cyc = run_periodic_cycle(coarse.solver, s.load, s.omega, s.dt, h_static,
-                                     coarse.cold, prev, settings)
-        except ConvergenceError:
-            coarse.solver.reset()
-    if cyc is None:
-        cyc = run_periodic_cycle(coarse.solver, s.load, s.omega, s.dt, h_static, coarse.cold,
-                                 None, settings)
+    cyc = _first_cycle(coarse, coarse.h_static(), settings, coarsest)
     coarse.solver.reset()
     th, ph = model.grid.mesh()
     index, weight, _ = bilinear_weights(coarse.grid, th, ph)
@@ -388,6 +362,25 @@ def coarse_start_cycle(model: Model, coarsest: int = COARSE_START) -> _WarmCycle
         return np.stack([np.sum(weight * x[index], axis=0).reshape(nt, nph) for x in flat])
 
     return _WarmCycle(to_fine(cyc.p), np.array(cyc.e, float), to_fine(cyc.h))
+
+
+def _first_cycle(model: Model, h_static: np.ndarray, settings, coarsest: int) -> CycleResult:
+    """The periodic cycle on the unworn surfaces of ``model``: started from
+    :func:`coarse_start_cycle` where there is one and it succeeds, otherwise (or if the cycle
+    from it fails) cold, from scratch."""
+    s = model.samples
+    try:
+        prev = coarse_start_cycle(model, coarsest)
+    except ConvergenceError:
+        prev = None
+    if prev is not None:
+        try:
+            return run_periodic_cycle(model.solver, s.load, s.omega, s.dt, h_static,
+                                      model.cold, prev, settings)
+        except ConvergenceError:
+            model.solver.reset()
+    return run_periodic_cycle(model.solver, s.load, s.omega, s.dt, h_static, model.cold, None,
+                              settings)
 
 
 @dataclass(frozen=True, eq=False)
