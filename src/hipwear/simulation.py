@@ -40,7 +40,7 @@ import numpy as np
 
 from . import wear as wear_mod
 from .config import override_scenario
-from .grid import bilinear_weights
+from .grid import interpolate
 from .lubrication.cycle import CycleResult, run_periodic_cycle
 from .lubrication.ehl import ConvergenceError, StepInput
 from .model import Model, build_model, cycle_settings
@@ -175,7 +175,6 @@ class Simulation:
                     state.warm_e + r * (state.warm_e - state.warm_prev_e),
                     np.maximum(state.warm_h + r * (state.warm_h - state.warm_prev_h),
                                0.5 * state.warm_h))
-        self.prepare(state)
         settings = cycle_settings(m.scenario)
         if prev is None:
             # the first update: from the periodic cycle of a coarser mesh where there is one
@@ -186,13 +185,18 @@ class Simulation:
                                      settings)
         return cyc, cyc.p, cyc.h
 
+    @property
+    def _carrying(self) -> bool:
+        """Whether the per-instant preconditioners go from one update to the next."""
+        return self.keep_preconditioners and self.model.solver.settings.step_preconditioners
+
     def prepare(self, state: SimulationState) -> None:
         """Put the solver's per-instant preconditioners in the state ``state`` carries (module
         docstring): nothing to do for the state this process just produced; otherwise the
         stored matrices are factorised (or the store cleared). Called by :meth:`step`; a
         benchmark calls it first to keep those factorisations out of its timing."""
         solver = self.model.solver
-        if not (self.keep_preconditioners and solver.settings.step_preconditioners):
+        if not self._carrying:
             solver.reset()
             self._live = None
             return
@@ -244,8 +248,10 @@ class Simulation:
         n_cycles = self.schedule[k]
         h_static = self.h_static(state)
         dry = isinstance(self.law, wear_mod.ArchardLaw)
+        # the solver's preconditioners as the state carries them (a dry state carries none:
+        # its fall-back solves then start from none, as a resumed run would)
+        self.prepare(state)
         if dry:
-            m.solver.reset()  # its fall-back solves reuse the last factorisation: none carried
             cyc, p, h = self._dry_cycle(state, h_static)
         else:
             cyc, p, h = self._lubricated_cycle(state, h_static)
@@ -303,8 +309,7 @@ class Simulation:
                     warm_prev_p=state.warm_p, warm_prev_e=state.warm_e,
                     warm_prev_h=state.warm_h)
         pre = None
-        if (not dry and not rec["final"] and self.keep_preconditioners
-                and m.solver.settings.step_preconditioners):
+        if self._carrying and not dry and not rec["final"]:
             # (a finished run's checkpoint carries none: no update follows it)
             pre = m.solver.stored_preconditioners()
         self._live = pre
@@ -355,11 +360,9 @@ def coarse_start_cycle(model: Model, coarsest: int = COARSE_START) -> _WarmCycle
     cyc = _first_cycle(coarse, coarse.h_static(), settings, coarsest)
     coarse.solver.reset()
     th, ph = model.grid.mesh()
-    index, weight, _ = bilinear_weights(coarse.grid, th, ph)
 
     def to_fine(f):
-        flat = f.reshape(len(f), -1)
-        return np.stack([np.sum(weight * x[index], axis=0).reshape(nt, nph) for x in flat])
+        return np.stack([interpolate(coarse.grid, x, th, ph) for x in f])
 
     return _WarmCycle(to_fine(cyc.p), np.array(cyc.e, float), to_fine(cyc.h))
 
