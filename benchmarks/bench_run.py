@@ -1,7 +1,8 @@
 """Wall time of a 2 Mc wear run (paper numerics: 100 steps, 25 000 cycles per update, 80 updates)
 at a given mesh, in seconds and in work units.
 
-    python benchmarks/bench_run.py [--sizes 64,128] [--updates 6] [--fresh] [--json FILE]
+    python benchmarks/bench_run.py [--sizes 64,128] [--updates 6] [--fresh]
+        [--solver FIELD=VALUE,...] [--json FILE]
 
 ``--updates 0`` runs all 80 updates and reports the measured wall time. With fewer, the run is
 extrapolated as build + measured updates + the remaining updates × the mean of the last three
@@ -11,13 +12,16 @@ phase are often cheaper still, so the extrapolation errs high). Goal (issue 4): 
 at 128² and under 15 minutes at 256² on this 2-core machine. ``--fresh`` runs as up to session 7
 (``Simulation(keep_preconditioners=False, coarse_start=0)``: every update factorises its
 preconditioners afresh, and the first starts cold on its own mesh), for a baseline measured
-in the same conditions. The work unit is timed before and after the run (contention shows as
-a difference).
+in the same conditions. ``--solver`` sets ``SolverSettings`` fields (e.g. ``refresh_growth=0``)
+for a variant. The work unit is timed before and after the run (contention shows as a
+difference); the deformation evaluations and factorisations per update are counted, as the
+part of the cost that contention does not change.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -26,24 +30,54 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from hipwear.config import override_scenario, preset  # noqa: E402
 from hipwear.elasticity import time_work_unit  # noqa: E402
+from hipwear.lubrication import ehl  # noqa: E402
 from hipwear.model import build_model  # noqa: E402
 from hipwear.simulation import Simulation  # noqa: E402
 
 
-def bench(n: int, updates: int, fresh: bool = False) -> dict:
+def solver_fields(text: str) -> dict:
+    """``"a=1,b=x"`` → ``{"a": 1, "b": "x"}``, each value typed as its SolverSettings field."""
+    types = {f.name: type(f.default) for f in dataclasses.fields(ehl.SolverSettings)}
+    out = {}
+    for item in filter(None, (x.strip() for x in text.split(","))):
+        key, _, val = item.partition("=")
+        if key not in types:
+            raise SystemExit(f"--solver: {key!r} is not a SolverSettings field; "
+                             f"allowed: {', '.join(types)}")
+        kind = types[key]
+        out[key] = (val.lower() in ("1", "true", "yes")) if kind is bool else kind(val)
+    return out
+
+
+def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None) -> dict:
     sc = override_scenario(preset("paper"), {"numerics.n_theta": n, "numerics.n_phi": n})
     wu = time_work_unit(n, n, repeats=30)
     t0 = time.perf_counter()
     kw = dict(keep_preconditioners=False, coarse_start=0) if fresh else {}
-    sim = Simulation(build_model(sc), **kw)
+    model = build_model(sc)
+    if solver:
+        model.solver.settings = dataclasses.replace(model.solver.settings, **solver)
+    sim = Simulation(model, **kw)
     t_build = time.perf_counter() - t0
+    # instrumentation only: count the deformation evaluations
+    count = [0]
+    deform = model.solver.deform
+
+    def counted(x):
+        count[0] += 1
+        return deform(x)
+
+    model.solver.deform = counted
     st = sim.initial_state()
-    times = []
+    times, deformations, factorizations = [], [], []
     todo = sim.n_updates if updates <= 0 else min(updates, sim.n_updates)
     for _ in range(todo):
         t = time.perf_counter()
+        c0, f0 = count[0], model.solver.factorizations
         st = sim.step(st)
         times.append(time.perf_counter() - t)
+        deformations.append(count[0] - c0)
+        factorizations.append(model.solver.factorizations - f0)
     wu_after = time_work_unit(n, n, repeats=30)
     tail = times[-3:]
     measured = todo == sim.n_updates
@@ -55,7 +89,8 @@ def bench(n: int, updates: int, fresh: bool = False) -> dict:
     step_wu = (sum(tail) / sum(tail_steps) / wu if len(tail_steps) == len(tail)
                else float("nan"))
     return {"n": n, "fresh": fresh, "work_unit_s": wu, "work_unit_after_s": wu_after,
-            "build_s": t_build, "update_s": times,
+            "solver": solver or {}, "build_s": t_build, "update_s": times,
+            "deformations": deformations, "factorizations": factorizations,
             "cycles_to_periodic": [r["cycles_to_periodic"] for r in st.records],
             "steps_solved": steps, "late_step_wu": step_wu,
             "measured": measured, "run_s": total, "run_wu": total / wu,
@@ -68,21 +103,27 @@ def main() -> None:
     ap.add_argument("--updates", type=int, default=6, help="updates to run; 0 = all")
     ap.add_argument("--fresh", action="store_true",
                     help="no carried preconditioners, no coarse start (up to session 7)")
+    ap.add_argument("--solver", default="", help="SolverSettings fields, e.g. refresh_growth=0")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
+    solver = solver_fields(a.solver)
     rows = []
     for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.updates, a.fresh)
+        r = bench(n, a.updates, a.fresh, solver)
         rows.append(r)
         ups = ", ".join(f"{t:.1f}" for t in r["update_s"][:8])
         more = ", …" if len(r["update_s"]) > 8 else ""
         cyc = r["cycles_to_periodic"]
         how = "measured" if r["measured"] else f"extrapolated from {r['updates_run']} updates"
         steps = r["steps_solved"]
-        print(f"{n}²{' (fresh)' if a.fresh else ''}: WU {r['work_unit_s'] * 1e3:.3f} ms "
+        dfm, fac = r["deformations"], r["factorizations"]
+        label = (" (fresh)" if a.fresh else "") + (f" ({a.solver})" if a.solver else "")
+        print(f"{n}²{label}: WU {r['work_unit_s'] * 1e3:.3f} ms "
               f"(after: {r['work_unit_after_s'] * 1e3:.3f} ms); updates [{ups}{more}] s; "
               f"cycles per update: mean {sum(cyc) / len(cyc):.2f} (first {cyc[:6]}); "
-              f"steps solved per update: first {steps[:6]}; a solved step of the last "
+              f"steps solved per update: first {steps[:6]}; deformations "
+              f"{sum(dfm)} ({sum(dfm[-10:]) / len(dfm[-10:]):.0f} per update in the last "
+              f"{len(dfm[-10:])}), factorisations {sum(fac)}; a solved step of the last "
               f"three updates {r['late_step_wu']:.0f} WU; 2 Mc run "
               f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU ({how})", flush=True)
     if a.json:

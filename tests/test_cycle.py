@@ -39,10 +39,14 @@ def whole(periodic):
                               settings=CycleSettings(periodicity_tolerance=TOL, join=False))
 
 
+def _law(model):
+    w = model.scenario.wear
+    return WearLaw(w.wear_coefficient, w.exponent, w.roughness, w.lambda_cutoff)
+
+
 def _cycle_wear(model, cyc):
     """Cup wear volume of one cycle (Eq. 6, 9, 11), lubricated law of the scenario."""
-    w = model.scenario.wear
-    law = WearLaw(w.wear_coefficient, w.exponent, w.roughness, w.lambda_cutoff)
+    law = _law(model)
     s = model.samples
     depth = sum(wear_depth(law, cyc.p[k], model.solver.speed(s.omega[k]), cyc.h[k], s.dt)
                 for k in range(cyc.n_steps))
@@ -153,6 +157,71 @@ def test_the_predictor_changes_cost_not_solution(periodic):
     assert predicted.iterations.sum() < plain.iterations.sum()
     np.testing.assert_allclose(predicted.h, plain.h, rtol=1e-4)
     np.testing.assert_allclose(predicted.h_min, plain.h_min, rtol=1e-4)
+
+
+def test_aged_preconditioners_are_refreshed_cost_not_solution(periodic):
+    """SolverSettings.refresh_growth: factorisations made on the unworn surfaces, then used on
+    surfaces worn by a cycle's wear pattern scaled to 2 µm deep (what a carried preconditioner
+    meets tens of updates later), are refreshed where GMRES needs more than 1.5× the
+    iterations per decade of their first solve; the next cycle on those surfaces then needs
+    fewer Krylov products than with the aged ones kept (measured 235 against 420 here), and
+    the films agree to the solver's tolerance (bounded at 1e-4 as above; 4.4e-5 measured)."""
+    import dataclasses
+
+    model, cyc = periodic
+    s = model.samples
+    solver = model.solver
+    depth = sum(wear_depth(_law(model), cyc.p[k], solver.speed(s.omega[k]), cyc.h[k], s.dt)
+                for k in range(cyc.n_steps))
+    worn = model.h_static() + depth * (2e-6 / depth.max())
+    original = solver.settings
+    solver.reset()
+    unworn = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 1e-9, model.cold, cyc)
+    made_unworn = dict(solver._slots)
+    out = {}
+    try:
+        for growth in (0.0, 1.5):
+            solver.settings = dataclasses.replace(original, refresh_growth=growth)
+            solver.restore({})
+            solver._slots.update(made_unworn)
+            f0 = solver.factorizations
+            first = run_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, unworn)
+            refreshed = solver.factorizations - f0
+            again = run_cycle(solver, s.load, s.omega, s.dt, worn + 1e-9, model.cold, first)
+            out[growth] = (refreshed, again)
+    finally:
+        solver.settings = original
+        solver.reset()
+    (n_kept, kept), (n_refreshed, refreshed) = out[0.0], out[1.5]
+    assert n_refreshed > n_kept + 5
+    assert refreshed.matvecs.sum() < 0.8 * kept.matvecs.sum()
+    np.testing.assert_allclose(refreshed.h, kept.h, rtol=1e-4)
+    np.testing.assert_allclose(refreshed.h_min, kept.h_min, rtol=1e-4)
+
+
+def test_the_aging_rule_compares_iterations_per_decade_with_the_first_solve():
+    """EHLSolver._aged on hand-worked counts: the first solve sets the baseline (5 iterations
+    for 3 decades); 6 for 3 decades is 2 per decade (≤ 1.5 × 5/3), 8 is 2.7 (refresh); 4
+    iterations for one decade are 4 per decade but below refresh_min; growth 0 never
+    refreshes."""
+    import types
+
+    from hipwear.lubrication.ehl import SolverSettings
+
+    model = build_model(scenario_from_dict(SMALL))
+    solver = model.solver
+    pc = types.SimpleNamespace(baseline=None)
+    assert not solver._aged(pc, 5, 1e-3) and pc.baseline == pytest.approx(5 / 3)
+    assert not solver._aged(pc, 6, 1e-3)
+    assert solver._aged(pc, 8, 1e-3)
+    assert not solver._aged(pc, 4, 0.1)
+    assert solver._aged(pc, 6, 0.1)
+    solver.settings = SolverSettings(refresh_growth=0)
+    assert not solver._aged(pc, 100, 1e-3)
+    with pytest.raises(ValueError, match="refresh_growth = 0.5; must be 0"):
+        SolverSettings(refresh_growth=0.5)
+    with pytest.raises(ValueError, match="refresh_min = 0"):
+        SolverSettings(refresh_min=0)
 
 
 def _warm_cycles(model, cyc, field, values):

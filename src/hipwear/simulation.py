@@ -14,8 +14,10 @@ The loop is pure: it takes and returns :class:`SimulationState` objects and call
 on ``k_w × cycles`` only (for the lubricated law): the state records both.
 
 Preconditioners across updates: the solver keeps one factorised preconditioner per instant of
-the cycle (``SolverSettings.step_preconditioners``) and refreshes one only where GMRES needs
-more than ``refresh_after`` iterations with it. They are carried from one update to the next
+the cycle (``SolverSettings.step_preconditioners``) and refreshes one where GMRES needs more
+than ``refresh_after`` iterations with it, or more than ``refresh_growth`` × the iterations per
+decade of its first solve (it has aged: the surfaces moved on since it was made; session 9).
+They are carried from one update to the next
 (the surfaces move by one update's wear, nanometres): measured on the paper's numerics at 128²,
 a later update took 11.8 s with them against 23.3 s with 107 fresh factorisations, with fewer
 deformation evaluations (1 662 against 1 757; NOTES.md, session 8). The matrices they were

@@ -111,6 +111,14 @@ class SolverSettings:
     couette_scheme: int = 1
     # refactorise the stored preconditioner when GMRES needed more than this many iterations
     refresh_after: int = 20
+    # ... or when it has aged: a solve needs more than ``refresh_growth`` × the iterations per
+    # decade of residual reduction that the preconditioner's first solve needed (and at least
+    # ``refresh_min`` iterations). A stored preconditioner is carried across cycles and wear
+    # updates; made on surfaces tens of updates ago it needs ≈ 1.7× the Krylov products of a
+    # fresh one without ever passing ``refresh_after`` (128² pre-worn run, update 35: 2 047
+    # against 1 183 deformations; NOTES.md, session 9). 0 turns this off
+    refresh_growth: float = 1.5
+    refresh_min: int = 6
     # keep one factorised preconditioner per step of the gait cycle (``slot``): step k of the
     # next cycle starts from the factorisation made at step k of this one (the same instant,
     # surfaces nanometres apart) instead of the last one made, at another load and active set.
@@ -125,6 +133,12 @@ class SolverSettings:
         if self.truncation_shape not in ("box", "diamond"):
             raise ValueError(f"solver: truncation_shape = {self.truncation_shape!r}; allowed: "
                              f"'box', 'diamond'")
+        if not (self.refresh_growth == 0 or self.refresh_growth >= 1):
+            raise ValueError(f"solver: refresh_growth = {self.refresh_growth!r}; must be 0 "
+                             f"(off) or ≥ 1")
+        if not (isinstance(self.refresh_min, int) and self.refresh_min >= 1):
+            raise ValueError(f"solver: refresh_min = {self.refresh_min!r}; must be an integer "
+                             f"≥ 1 (GMRES iterations)")
         if not (isinstance(self.truncation, int) and self.truncation >= 1):
             raise ValueError(f"solver: truncation = {self.truncation!r}; must be an integer "
                              f"≥ 1 (cells)")
@@ -229,6 +243,8 @@ class _Preconditioner:
         self.n = m_pp.shape[0]
         # right preconditioner R: M approximates J R, so J⁻¹ ≈ R M⁻¹ (pressure part only)
         self.right = right
+        # GMRES iterations per decade of its first solve (EHLSolver._aged); None before it
+        self.baseline: float | None = None
 
     def solve(self, r: np.ndarray) -> np.ndarray:
         n = self.n
@@ -300,6 +316,8 @@ class EHLSolver:
             if pc.right is not None:
                 d.update(right_data=pc.right.data, right_indices=pc.right.indices,
                          right_indptr=pc.right.indptr)
+            if pc.baseline is not None:
+                d["baseline"] = np.array(pc.baseline)
             out[int(slot)] = d
         return out
 
@@ -317,8 +335,26 @@ class EHLSolver:
                                       shape=(n, n))
             g_rows = d.get("g_rows", self.area_n)
             self.factorizations += 1
-            self._slots[int(slot)] = _Preconditioner(m_pp, np.asarray(d["e_cols"]), g_rows,
-                                                     right=right)
+            pc = _Preconditioner(m_pp, np.asarray(d["e_cols"]), g_rows, right=right)
+            if "baseline" in d:
+                pc.baseline = float(d["baseline"])
+            self._slots[int(slot)] = pc
+
+    def _aged(self, pc: _Preconditioner, iterations: int, rtol: float) -> bool:
+        """Whether ``pc`` needed so many more GMRES iterations than at its first solve that it
+        is refactorised (``SolverSettings.refresh_growth``). Iterations are compared per
+        decade of residual reduction (the relative tolerance differs from solve to solve,
+        inexact Newton); the first solve sets the baseline. A function of the iteration
+        counts alone, so a resumed run (whose restored preconditioners carry their
+        baselines) refreshes exactly where the uninterrupted run does."""
+        g = self.settings.refresh_growth
+        if g <= 0:
+            return False
+        rate = iterations / max(-math.log10(rtol), 1.0)
+        if pc.baseline is None:
+            pc.baseline = max(rate, 1.0)
+            return False
+        return iterations >= self.settings.refresh_min and rate > g * pc.baseline
 
     # --- building blocks -------------------------------------------------------------------
     def _index_offsets(self):
@@ -499,13 +535,14 @@ class EHLSolver:
 
             rhs = -np.concatenate([phi, ev["load"]])
             precond = self._precond
-            if precond is None or not reuse_preconditioner or getattr(precond, "stale", False):
+            if precond is None or not reuse_preconditioner:
                 precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
                 self._precond = precond
             sol = krylov.gmres(matvec, rhs, precond.solve, rtol=rtol, restart=60,
                                maxiter=st.gmres_maxiter)
             lin_its += sol.iterations
-            if not sol.converged or sol.iterations > st.refresh_after:
+            if (not sol.converged or sol.iterations > st.refresh_after
+                    or self._aged(precond, sol.iterations, rtol)):
                 # the stored factorisation no longer fits: refresh it now (and retry if failing)
                 precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
                 self._precond = precond
