@@ -86,8 +86,8 @@ def test_preconditioners_are_carried_and_a_restored_state_steps_exactly_alike(tm
     # every lubricated update leaves one preconditioner per instant of the cycle in the state
     assert s1.preconditioners is not None and sorted(s1.preconditioners) == list(range(n_steps))
     # with the iterations of their first solves (the aging rule's baselines, which a resumed
-    # run needs to refresh where the uninterrupted one does)
-    # (one refreshed after its last solve has none yet)
+    # run needs to refresh where the uninterrupted one does; one refreshed after its last
+    # solve has none yet)
     assert sum("baseline" in d for d in s1.preconditioners.values()) >= n_steps - 2
     path = save_checkpoint(s1, tmp_path / "checkpoint.npz", h)
     back = load_checkpoint(path, h)
