@@ -28,6 +28,8 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from _instrument import count_deformations, solver_fields  # noqa: E402
+
 from hipwear.config import load_scenario  # noqa: E402
 from hipwear.elasticity import time_work_unit  # noqa: E402
 from hipwear.lubrication import ehl  # noqa: E402
@@ -53,14 +55,7 @@ def main() -> None:
     wu = time_work_unit(nt, nph, repeats=20)
 
     # instrumentation only: count deformations and time the factorisations
-    count = [0]
-    deform = m.solver.deform
-
-    def counted(x):
-        count[0] += 1
-        return deform(x)
-
-    m.solver.deform = counted
+    count = count_deformations(m.solver)
     lu_s = [0.0]
     init = ehl._Preconditioner.__init__
 
@@ -71,22 +66,10 @@ def main() -> None:
 
     ehl._Preconditioner.__init__ = timed
     default = m.solver.settings
-    fields = [f.name for f in dataclasses.fields(default)]
 
     def settings(variant: str):
-        kw = {}
-        carry = True
-        for item in filter(None, (x.strip() for x in variant.split(","))):
-            key, _, value = item.partition("=")
-            if key == "carry":
-                carry = value.lower() in ("1", "true", "yes")
-                continue
-            if key not in fields:
-                raise SystemExit(f"--variants: {key!r} is not a SolverSettings field; "
-                                 f"allowed: {', '.join(fields)}")
-            kind = type(getattr(default, key))
-            kw[key] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(value)
-        return dataclasses.replace(default, **kw), carry
+        kw, flags = solver_fields(variant, "--variants", extra=("carry",))
+        return dataclasses.replace(default, **kw), flags.get("carry", True)
 
     variants = [v.strip() for v in a.variants.split(";")]
     plan = [(v, settings(v)) for v in variants] * max(a.repeat, 1)

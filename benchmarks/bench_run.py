@@ -28,25 +28,12 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from _instrument import count_deformations, solver_fields  # noqa: E402
+
 from hipwear.config import override_scenario, preset  # noqa: E402
 from hipwear.elasticity import time_work_unit  # noqa: E402
-from hipwear.lubrication import ehl  # noqa: E402
 from hipwear.model import build_model  # noqa: E402
 from hipwear.simulation import Simulation  # noqa: E402
-
-
-def solver_fields(text: str) -> dict:
-    """``"a=1,b=x"`` → ``{"a": 1, "b": "x"}``, each value typed as its SolverSettings field."""
-    types = {f.name: type(f.default) for f in dataclasses.fields(ehl.SolverSettings)}
-    out = {}
-    for item in filter(None, (x.strip() for x in text.split(","))):
-        key, _, val = item.partition("=")
-        if key not in types:
-            raise SystemExit(f"--solver: {key!r} is not a SolverSettings field; "
-                             f"allowed: {', '.join(types)}")
-        kind = types[key]
-        out[key] = (val.lower() in ("1", "true", "yes")) if kind is bool else kind(val)
-    return out
 
 
 def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None) -> dict:
@@ -59,15 +46,7 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None)
         model.solver.settings = dataclasses.replace(model.solver.settings, **solver)
     sim = Simulation(model, **kw)
     t_build = time.perf_counter() - t0
-    # instrumentation only: count the deformation evaluations
-    count = [0]
-    deform = model.solver.deform
-
-    def counted(x):
-        count[0] += 1
-        return deform(x)
-
-    model.solver.deform = counted
+    count = count_deformations(model.solver)  # instrumentation only
     st = sim.initial_state()
     times, deformations, factorizations = [], [], []
     todo = sim.n_updates if updates <= 0 else min(updates, sim.n_updates)
@@ -106,7 +85,7 @@ def main() -> None:
     ap.add_argument("--solver", default="", help="SolverSettings fields, e.g. refresh_growth=0")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
-    solver = solver_fields(a.solver)
+    solver, _ = solver_fields(a.solver, "--solver")
     rows = []
     for n in (int(x) for x in a.sizes.split(",")):
         r = bench(n, a.updates, a.fresh, solver)

@@ -1,0 +1,42 @@
+"""Helpers the benchmarks share: counting deformation evaluations and reading solver variants.
+
+Instrumentation only; the benchmarks import it as a sibling module (``python benchmarks/...``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from hipwear.lubrication import ehl
+
+
+def count_deformations(solver: ehl.EHLSolver) -> list[int]:
+    """Wrap ``solver.deform`` so that every evaluation adds one to the returned counter
+    (``counter[0]``)."""
+    count = [0]
+    deform = solver.deform
+
+    def counted(x):
+        count[0] += 1
+        return deform(x)
+
+    solver.deform = counted
+    return count
+
+
+def solver_fields(text: str, option: str, extra: tuple[str, ...] = ()) -> tuple[dict, dict]:
+    """``"a=1,b=x"`` → (``SolverSettings`` fields, each value typed as its field; the keys in
+    ``extra``, as booleans). An unknown key is refused with ``option`` and the allowed names."""
+    types = {f.name: type(f.default) for f in dataclasses.fields(ehl.SolverSettings)}
+    fields, flags = {}, {}
+    for item in filter(None, (x.strip() for x in text.split(","))):
+        key, _, val = item.partition("=")
+        if key in extra:
+            flags[key] = val.lower() in ("1", "true", "yes")
+        elif key in types:
+            kind = types[key]
+            fields[key] = (val.lower() in ("1", "true", "yes")) if kind is bool else kind(val)
+        else:
+            raise SystemExit(f"{option}: {key!r} is not a SolverSettings field; "
+                             f"allowed: {', '.join((*types, *extra))}")
+    return fields, flags
