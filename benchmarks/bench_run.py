@@ -2,7 +2,7 @@
 at a given mesh, in seconds and in work units.
 
     python benchmarks/bench_run.py [--sizes 64,128] [--updates 6] [--fresh]
-        [--solver FIELD=VALUE,...] [--json FILE]
+        [--solver FIELD=VALUE,...] [--json FILE] [--progress]
 
 ``--updates 0`` runs all 80 updates and reports the measured wall time. With fewer, the run is
 extrapolated as build + measured updates + the remaining updates × the mean of the last three
@@ -24,6 +24,7 @@ import argparse
 import dataclasses
 import json
 import os
+import sys
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -36,7 +37,8 @@ from hipwear.model import build_model  # noqa: E402
 from hipwear.simulation import Simulation  # noqa: E402
 
 
-def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None) -> dict:
+def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
+          progress: bool = False) -> dict:
     sc = override_scenario(preset("paper"), {"numerics.n_theta": n, "numerics.n_phi": n})
     wu = time_work_unit(n, n, repeats=30)
     t0 = time.perf_counter()
@@ -57,6 +59,11 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None)
         times.append(time.perf_counter() - t)
         deformations.append(count[0] - c0)
         factorizations.append(model.solver.factorizations - f0)
+        if progress:  # one line per update, so that a run cut short still leaves its figures
+            print(f"{n}² update {len(times)}/{todo}: {times[-1]:.1f} s, "
+                  f"{deformations[-1]} deformations, {factorizations[-1]} factorisations, "
+                  f"{st.records[-1].get('steps_solved')} steps; elapsed "
+                  f"{t_build + sum(times):.0f} s", file=sys.stderr, flush=True)
     wu_after = time_work_unit(n, n, repeats=30)
     tail = times[-3:]
     measured = todo == sim.n_updates
@@ -73,7 +80,9 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None)
             "cycles_to_periodic": [r["cycles_to_periodic"] for r in st.records],
             "steps_solved": steps, "late_step_wu": step_wu,
             "measured": measured, "run_s": total, "run_wu": total / wu,
-            "n_updates": sim.n_updates, "updates_run": todo}
+            "n_updates": sim.n_updates, "updates_run": todo,
+            "cup_volume": st.records[-1]["cup_volume"],
+            "head_volume": st.records[-1]["head_volume"]}
 
 
 def main() -> None:
@@ -84,11 +93,12 @@ def main() -> None:
                     help="no carried preconditioners, no coarse start (up to session 7)")
     ap.add_argument("--solver", default="", help="SolverSettings fields, e.g. refresh_growth=0")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--progress", action="store_true", help="a line per update on stderr")
     a = ap.parse_args()
     solver, _ = solver_fields(a.solver, "--solver")
     rows = []
     for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.updates, a.fresh, solver)
+        r = bench(n, a.updates, a.fresh, solver, a.progress)
         rows.append(r)
         ups = ", ".join(f"{t:.1f}" for t in r["update_s"][:8])
         more = ", …" if len(r["update_s"]) > 8 else ""
@@ -104,7 +114,8 @@ def main() -> None:
               f"{sum(dfm)} ({sum(dfm[-10:]) / len(dfm[-10:]):.0f} per update in the last "
               f"{len(dfm[-10:])}), factorisations {sum(fac)}; a solved step of the last "
               f"three updates {r['late_step_wu']:.0f} WU; 2 Mc run "
-              f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU ({how})", flush=True)
+              f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU ({how}); volumes after it: cup "
+              f"{r['cup_volume']:.7e}, head {r['head_volume']:.7e} m³", flush=True)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)
