@@ -2,7 +2,7 @@
 at a given mesh, in seconds and in work units.
 
     python benchmarks/bench_run.py [--sizes 64,128] [--updates 6] [--fresh]
-        [--solver FIELD=VALUE,...] [--json FILE] [--progress]
+        [--solver FIELD=VALUE,...] [--json FILE] [--progress] [--checkpoint DIR]
 
 ``--updates 0`` runs all 80 updates and reports the measured wall time. With fewer, the run is
 extrapolated as build + measured updates + the remaining updates × the mean of the last three
@@ -16,6 +16,16 @@ in the same conditions. ``--solver`` sets ``SolverSettings`` fields (e.g. ``refr
 for a variant. The work unit is timed before and after the run (contention shows as a
 difference); the deformation evaluations and factorisations per update are counted, as the
 part of the cost that contention does not change.
+
+``--checkpoint DIR`` makes a run longer than one sitting measurable (a 2 Mc run at 256² takes
+hours): after every update the state goes to ``DIR/<n>/state.npz`` (``save_checkpoint``,
+atomic) and the figures of every update so far to ``DIR/<n>/updates.json``; started again
+with the same arguments, the run continues from the last checkpoint. Each update is timed as
+it ran, so a whole run measured in pieces is the sum of its updates. What the pieces add is
+reported beside it and not counted: per piece, the restore (``Simulation.prepare``
+refactorises the carried preconditioners), the work unit and the commit; per update, the
+checkpoint write. An update that was running when the run was killed is lost and solved
+again (the resumed run is bit-equal to an uninterrupted one, ``tests/test_simulation.py``).
 """
 
 from __future__ import annotations
@@ -24,21 +34,45 @@ import argparse
 import dataclasses
 import json
 import os
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from _instrument import count_deformations, solver_fields  # noqa: E402
 
-from hipwear.config import override_scenario, preset  # noqa: E402
+from hipwear.config import override_scenario, preset, scenario_hash  # noqa: E402
 from hipwear.elasticity import time_work_unit  # noqa: E402
 from hipwear.model import build_model  # noqa: E402
-from hipwear.simulation import Simulation  # noqa: E402
+from hipwear.results import atomic_write  # noqa: E402
+from hipwear.simulation import Simulation, load_checkpoint, save_checkpoint  # noqa: E402
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
+                              text=True, cwd=Path(__file__).parent, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _resume(where: Path, key: dict, sim: Simulation, sc):
+    """(state, per-update figures, pieces) of a checkpointed run in ``where`` (or a new one)."""
+    log, ck = where / "updates.json", where / "state.npz"
+    if not ck.is_file():
+        return sim.initial_state(), [], []
+    done = json.loads(log.read_text())
+    if done["key"] != key:
+        raise SystemExit(f"--checkpoint: {where} holds a run of {done['key']}, not {key}")
+    st = load_checkpoint(ck, scenario_hash(sc))
+    # the log is written before the checkpoint: an update past the checkpoint is solved again
+    return st, done["updates"][: st.updates_done], done["pieces"]
 
 
 def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
-          progress: bool = False) -> dict:
+          progress: bool = False, checkpoint: str | None = None) -> dict:
     sc = override_scenario(preset("paper"), {"numerics.n_theta": n, "numerics.n_phi": n})
     wu = time_work_unit(n, n, repeats=30)
     t0 = time.perf_counter()
@@ -49,21 +83,41 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
     sim = Simulation(model, **kw)
     t_build = time.perf_counter() - t0
     count = count_deformations(model.solver)  # instrumentation only
-    st = sim.initial_state()
-    times, deformations, factorizations = [], [], []
     todo = sim.n_updates if updates <= 0 else min(updates, sim.n_updates)
-    for _ in range(todo):
+    key = {"n": n, "fresh": fresh, "solver": solver or {}}
+    where = Path(checkpoint) / str(n) if checkpoint else None
+    if where is not None:
+        where.mkdir(parents=True, exist_ok=True)
+        st, done, pieces = _resume(where, key, sim, sc)
+    else:
+        st, done, pieces = sim.initial_state(), [], []
+    t = time.perf_counter()
+    if st.updates_done:
+        sim.prepare(st)  # the carried preconditioners, refactorised
+    pieces.append({"commit": _commit(), "from_update": st.updates_done, "work_unit_s": wu,
+                   "restore_s": time.perf_counter() - t, "build_s": t_build})
+    while st.updates_done < todo:
         t = time.perf_counter()
         c0, f0 = count[0], model.solver.factorizations
         st = sim.step(st)
-        times.append(time.perf_counter() - t)
-        deformations.append(count[0] - c0)
-        factorizations.append(model.solver.factorizations - f0)
+        row = {"s": time.perf_counter() - t, "deformations": count[0] - c0,
+               "factorizations": model.solver.factorizations - f0,
+               "piece": len(pieces) - 1}
+        done.append(row)
+        if where is not None:
+            t = time.perf_counter()
+            doc = json.dumps({"key": key, "updates": done, "pieces": pieces}, indent=1)
+            atomic_write(where / "updates.json", lambda tmp, d=doc: Path(tmp).write_text(d))
+            save_checkpoint(st, where / "state.npz", scenario_hash(sc))
+            row["checkpoint_s"] = time.perf_counter() - t
         if progress:  # one line per update, so that a run cut short still leaves its figures
-            print(f"{n}² update {len(times)}/{todo}: {times[-1]:.1f} s, "
-                  f"{deformations[-1]} deformations, {factorizations[-1]} factorisations, "
-                  f"{st.records[-1].get('steps_solved')} steps; elapsed "
-                  f"{t_build + sum(times):.0f} s", file=sys.stderr, flush=True)
+            print(f"{n}² update {len(done)}/{todo}: {row['s']:.1f} s, "
+                  f"{row['deformations']} deformations, {row['factorizations']} "
+                  f"factorisations, {st.records[-1].get('steps_solved')} steps; updates so far "
+                  f"{sum(r['s'] for r in done):.0f} s", file=sys.stderr, flush=True)
+    times = [r["s"] for r in done]
+    deformations = [r["deformations"] for r in done]
+    factorizations = [r["factorizations"] for r in done]
     wu_after = time_work_unit(n, n, repeats=30)
     tail = times[-3:]
     measured = todo == sim.n_updates
@@ -80,7 +134,7 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
             "cycles_to_periodic": [r["cycles_to_periodic"] for r in st.records],
             "steps_solved": steps, "late_step_wu": step_wu,
             "measured": measured, "run_s": total, "run_wu": total / wu,
-            "n_updates": sim.n_updates, "updates_run": todo,
+            "n_updates": sim.n_updates, "updates_run": todo, "pieces": pieces,
             "cup_volume": st.records[-1]["cup_volume"],
             "head_volume": st.records[-1]["head_volume"]}
 
@@ -94,11 +148,13 @@ def main() -> None:
     ap.add_argument("--solver", default="", help="SolverSettings fields, e.g. refresh_growth=0")
     ap.add_argument("--json", default=None)
     ap.add_argument("--progress", action="store_true", help="a line per update on stderr")
+    ap.add_argument("--checkpoint", default=None, metavar="DIR",
+                    help="checkpoint after every update; continue the run found there")
     a = ap.parse_args()
     solver, _ = solver_fields(a.solver, "--solver")
     rows = []
     for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.updates, a.fresh, solver, a.progress)
+        r = bench(n, a.updates, a.fresh, solver, a.progress, a.checkpoint)
         rows.append(r)
         ups = ", ".join(f"{t:.1f}" for t in r["update_s"][:8])
         more = ", …" if len(r["update_s"]) > 8 else ""
