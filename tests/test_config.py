@@ -389,6 +389,35 @@ def test_hash_is_sha256_of_the_dump_and_sensitive():
     assert scenario_hash(Scenario()) == h
 
 
+def test_hash_follows_the_contents_of_data_files(tmp_path):
+    # a gait CSV or a measured-map CSV edited in place must change the key of reused runs
+    (tmp_path / "g.csv").write_text((EXAMPLES / "gait_example.csv").read_text())
+    (tmp_path / "m.csv").write_text(
+        "theta_deg, phi_deg, departure_m\n"
+        "80, 120, 0.0\n80, 150, 1e-7\n100, 120, 2e-7\n100, 150, 1e-6\n")
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('[gait]\nkind = "csv"\nfile = "g.csv"\n'
+                   '[bearing.cup_shape]\nkind = "measured"\nfile = "m.csv"\n')
+    s = load_scenario(cfg)
+    h = scenario_hash(s)
+    assert h != hashlib.sha256(dump_scenario(s).encode()).hexdigest()
+    assert scenario_hash(load_scenario(cfg)) == h  # same files, same hash
+    (tmp_path / "m.csv").write_text(
+        "theta_deg, phi_deg, departure_m\n"
+        "80, 120, 0.0\n80, 150, 1e-7\n100, 120, 2e-7\n100, 150, 2e-6\n")
+    h_map = scenario_hash(s)
+    assert h_map != h
+    text = (tmp_path / "g.csv").read_text()
+    (tmp_path / "g.csv").write_text(text)  # rewritten, the same bytes
+    assert scenario_hash(s) == h_map
+    lines = text.splitlines()
+    lines[-1] = lines[-1] + "0"  # one more digit in the last value
+    (tmp_path / "g.csv").write_text("\n".join(lines) + "\n")
+    assert scenario_hash(s) not in (h, h_map)
+    (tmp_path / "g.csv").unlink()
+    assert scenario_hash(s) not in (h, h_map)  # a missing file hashes, as missing
+
+
 def test_hash_is_stable_across_processes():
     code = ("from hipwear.config import preset, scenario_hash; "
             "print(scenario_hash(preset('quick')))")

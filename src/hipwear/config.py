@@ -1150,9 +1150,39 @@ def save_scenario(s: Scenario, path: str | Path) -> None:
         raise ConfigError(f"config file '{path}': cannot be written ({exc.strerror})") from None
 
 
+def _data_files(data: Any) -> list[str]:
+    """The data-file paths (``file`` keys: a ``csv`` gait, a ``measured`` cup) in a dump's
+    data, in schema order."""
+    if isinstance(data, dict):
+        out = []
+        for key, val in data.items():
+            if key == "file" and isinstance(val, str):
+                out.append(val)
+            else:
+                out.extend(_data_files(val))
+        return out
+    if isinstance(data, list):
+        return [f for v in data for f in _data_files(v)]
+    return []
+
+
 def scenario_hash(s: Scenario) -> str:
     """SHA-256 (hex) of the canonical dump: equal scenarios hash equal, in any process.
 
-    Data files are keyed by their (absolute) path, not their content.
+    A scenario that reads data files (a ``csv`` gait, a ``measured`` cup) also hashes their
+    contents as they are now, so that a file edited in place changes the hash (the key of
+    reused study and sweep runs and of checkpoints); an unreadable file hashes as missing. A
+    scenario without data files hashes as the SHA-256 of its dump alone.
     """
-    return hashlib.sha256(dump_scenario(s).encode("utf-8")).hexdigest()
+    text = dump_scenario(s)
+    files = _data_files(_to_data(s))
+    if not files:
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()
+    h = hashlib.sha256(text.encode("utf-8"))
+    for f in files:
+        try:
+            digest = hashlib.sha256(Path(f).read_bytes()).hexdigest()
+        except OSError:
+            digest = "missing"
+        h.update(f"\n{f}\t{digest}".encode())
+    return h.hexdigest()
