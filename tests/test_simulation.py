@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from hipwear.simulation import (
     save_checkpoint,
 )
 
+EXAMPLE_GAIT = Path(__file__).parents[1] / "examples" / "gait_example.csv"
 TINY = {
     "name": "tiny",
     "numerics": {"n_theta": 16, "n_phi": 16, "steps_per_cycle": 8,
@@ -63,6 +65,19 @@ def test_checkpoint_round_trip_and_wrong_scenario(tmp_path, tiny_run):
     (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 truncated")
     with pytest.raises(CheckpointError, match="cannot be read"):
         load_checkpoint(tmp_path / "bad.npz")
+
+
+def test_checkpoint_refuses_a_scenario_whose_data_file_changed(tmp_path, tiny_run):
+    # a csv gait edited in place after the checkpoint: resuming would mix two gaits
+    _, _, st = tiny_run
+    gait = tmp_path / "g.csv"
+    gait.write_text(EXAMPLE_GAIT.read_text())
+    sc = scenario_from_dict({**TINY, "gait": {"kind": "csv", "file": str(gait)}})
+    path = save_checkpoint(st, tmp_path / "checkpoint.npz", scenario_hash(sc))
+    assert load_checkpoint(path, scenario_hash(sc)).updates_done == st.updates_done
+    gait.write_text(gait.read_text().replace("-2121.3, 2121.3", "-2200.0, 2200.0"))
+    with pytest.raises(CheckpointError, match="a data file it reads"):
+        load_checkpoint(path, scenario_hash(sc))
 
 
 def _same_preconditioners(a, b):

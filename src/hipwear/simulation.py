@@ -467,7 +467,8 @@ def load_checkpoint(path: str | Path, scenario_hash: str | None = None) -> Simul
     if scenario_hash is not None and meta.get("scenario_hash") != scenario_hash:
         raise CheckpointError(
             f"checkpoint '{path}' belongs to another scenario (hash {meta.get('scenario_hash')!r},"
-            f" expected {scenario_hash!r})")
+            f" expected {scenario_hash!r}): the scenario, or a data file it reads (a csv gait, "
+            f"a measured cup map), has changed since the checkpoint was written")
     n_maps = len(meta["map_updates"])
     cycles = {}
     for tag in ("first_cycle", "last_cycle"):
