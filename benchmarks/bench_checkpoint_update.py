@@ -2,7 +2,7 @@
 DC-FFT work units.
 
     python benchmarks/bench_checkpoint_update.py CHECKPOINT --config SCENARIO.toml
-        [--variants ";carry=false"] [--repeat 2] [--json FILE]
+        [--variants ";carry=false"] [--repeat 2] [--updates 1] [--json FILE]
 
 Each variant (``;``-separated; each a ``,``-separated list of ``SolverSettings`` fields, e.g.
 ``truncation_shape=diamond,gmres_forcing=0.1``, or ``carry=false`` for
@@ -11,10 +11,12 @@ that follows the checkpoint (``Simulation.step`` on the loaded state, exactly wh
 resume`` does next). The preconditioners the checkpoint carries are factorised first, outside
 the timing (``Simulation.prepare``), as a running process has them; a checkpoint written
 before session 8 carries none, and its update factorises them all, as every update did then.
-``--repeat`` runs the list that many times, interleaved, to show the noise. The scenario must
+``--repeat`` runs the list that many times, interleaved, to show the noise; ``--updates N``
+runs N consecutive updates per variant (a refresh rule shows over several updates: what one
+update refactorises, the next reuses). The scenario must
 be the run's own (its ``scenario.toml``): the checkpoint's mesh, gait and cup.
-Reported per update: wall time, deformation evaluations, the time spent building (factorising)
-preconditioners, steps solved, and the cup volume after it (the variants must agree to the
+Reported per update: wall time, deformation evaluations, the factorisations and the time spent
+building them, steps solved, and the cup volume after it (the variants must agree to the
 solver's tolerance).
 """
 
@@ -43,6 +45,7 @@ def main() -> None:
     ap.add_argument("--config", required=True, help="the run's scenario.toml")
     ap.add_argument("--variants", default=";carry=false")
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--updates", type=int, default=1, help="consecutive updates per variant")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     sc = load_scenario(a.config)
@@ -79,19 +82,26 @@ def main() -> None:
         m.solver.settings = chosen
         sim.keep_preconditioners = carry
         sim.prepare(st0)  # the checkpoint's preconditioners, factorised outside the timing
-        c0, l0, t0 = count[0], lu_s[0], time.perf_counter()
-        st = sim.step(st0)
-        dt = time.perf_counter() - t0
-        r = st.records[-1]
-        row = {"variant": label, "update": r["update"], "seconds": dt, "wu": dt / wu,
-               "deformations": count[0] - c0, "lu_seconds": lu_s[0] - l0,
-               "steps_solved": r["steps_solved"], "cycles": r["cycles_to_periodic"],
-               "cup_volume": r["cup_volume"], "total_rate": r["cup_rate"] + r["head_rate"]}
-        rows.append(row)
-        print(f"{nt}x{nph} {label}: update {r['update'] + 1}: {dt:.1f} s = {dt / wu:.3g} WU "
-              f"(WU {wu * 1e3:.2f} ms); {row['deformations']} deformations; factorising "
-              f"{row['lu_seconds']:.1f} s; {r['steps_solved']} steps solved; cup volume "
-              f"{r['cup_volume']:.7e} m³", flush=True)
+        st = st0
+        for _ in range(max(a.updates, 1)):
+            if st.finished:
+                break
+            c0, l0, f0 = count[0], lu_s[0], m.solver.factorizations
+            t0 = time.perf_counter()
+            st = sim.step(st)
+            dt = time.perf_counter() - t0
+            r = st.records[-1]
+            row = {"variant": label, "update": r["update"], "seconds": dt, "wu": dt / wu,
+                   "deformations": count[0] - c0, "factorizations": m.solver.factorizations - f0,
+                   "lu_seconds": lu_s[0] - l0, "steps_solved": r["steps_solved"],
+                   "cycles": r["cycles_to_periodic"], "cup_volume": r["cup_volume"],
+                   "total_rate": r["cup_rate"] + r["head_rate"]}
+            rows.append(row)
+            print(f"{nt}x{nph} {label}: update {r['update'] + 1}: {dt:.1f} s = {dt / wu:.3g} "
+                  f"WU (WU {wu * 1e3:.2f} ms); {row['deformations']} deformations; "
+                  f"{row['factorizations']} factorisations, {row['lu_seconds']:.1f} s; "
+                  f"{r['steps_solved']} steps solved; cup volume {r['cup_volume']:.7e} m³",
+                  flush=True)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump({"work_unit_s": wu, "updates": rows}, fh, indent=1)
