@@ -160,6 +160,9 @@ def main() -> None:
         more = ", …" if len(r["update_s"]) > 8 else ""
         cyc = r["cycles_to_periodic"]
         how = "measured" if r["measured"] else f"extrapolated from {r['updates_run']} updates"
+        if len(r["pieces"]) > 1:
+            how += (f", in {len(r['pieces'])} sittings; their restores, "
+                    f"{sum(p['restore_s'] for p in r['pieces']):.0f} s, not counted")
         steps = r["steps_solved"]
         dfm, fac = r["deformations"], r["factorizations"]
         label = (" (fresh)" if a.fresh else "") + (f" ({a.solver})" if a.solver else "")
