@@ -1174,12 +1174,8 @@ def scenario_hash(s: Scenario) -> str:
     reused study and sweep runs and of checkpoints); an unreadable file hashes as missing. A
     scenario without data files hashes as the SHA-256 of its dump alone.
     """
-    text = dump_scenario(s)
-    files = _data_files(_to_data(s))
-    if not files:
-        return hashlib.sha256(text.encode("utf-8")).hexdigest()
-    h = hashlib.sha256(text.encode("utf-8"))
-    for f in files:
+    h = hashlib.sha256(dump_scenario(s).encode("utf-8"))
+    for f in _data_files(_to_data(s)):
         try:
             digest = hashlib.sha256(Path(f).read_bytes()).hexdigest()
         except OSError:
