@@ -132,6 +132,17 @@ def test_examples_load_cleanly_and_round_trip(name):
     assert scenario_from_dict(tomllib.loads(dump_scenario(s))) == s
 
 
+@pytest.mark.parametrize("cup, study", [("spherical", "scenario"),
+                                        ("preworn", "scenario_preworn")])
+def test_first_update_references_are_the_paper_256_scenarios_for_one_update(cup, study):
+    ref = EXAMPLES / "reference"
+    s = load_scenario(ref / "first-update" / f"{cup}.toml")
+    full = load_scenario(ref / "paper-256" / f"{study}.toml")
+    assert s.numerics.total_cycles == s.numerics.cycles_per_update == 25_000
+    one = override_scenario(full, {"numerics.total_cycles": 25_000, "name": s.name})
+    assert one == s
+
+
 def test_steady_example_is_the_hamrock_dowson_case():
     s = load_scenario(EXAMPLES / "steady.toml")
     g = s.gait

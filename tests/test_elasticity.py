@@ -412,3 +412,18 @@ def test_operator_on_cup_grid_cached_and_read_only():
 def test_time_work_unit_positive():
     t = el.time_work_unit(16, repeats=3, warmup=1)
     assert 0 < t < 1.0
+
+
+def test_layered_kernel_does_not_depend_on_the_callers_blas_threads():
+    # the layered correction's cosine sums are matrix products; OpenBLAS splits their sums by
+    # thread, so without the one-thread limit inside influence_coefficients a two-thread
+    # process and a one-thread sweep worker built kernels differing in the last bits
+    # (numpy 2.4 / OpenBLAS 0.3.31; tests/test_sweep.py compares their runs exactly)
+    import threadpoolctl
+
+    n, ds = 24, 0.018 * math.pi / 24
+    kernels = []
+    for threads in (1, 2):
+        with threadpoolctl.threadpool_limits(limits=threads, user_api="blas"):
+            kernels.append(el.influence_coefficients(PAPER, n, n, ds, ds))
+    assert np.array_equal(kernels[0], kernels[1])

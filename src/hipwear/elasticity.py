@@ -46,6 +46,7 @@ from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
+import threadpoolctl
 
 if TYPE_CHECKING:  # pragma: no cover
     from hipwear.grid import SphereGrid
@@ -596,7 +597,12 @@ def influence_coefficients(model: HalfSpaceModel | LayeredModel, n_theta: int, n
         coef = ((1 - top.poisson_ratio**2) / top.youngs_modulus
                 + (1 - model.head_poisson**2) / model.head_modulus) / np.pi
         kern = halfspace_influence_coefficients(coef, nt, nph, ds_t, ds_p)
-        kern = kern + _layered_cup_correction(model, nt, nph, ds_t, ds_p)
+        # one BLAS thread: the correction's cosine sums are matrix products, and OpenBLAS
+        # (0.3.31, numpy 2.4) splits a product's sums by thread, so a two-thread process and a
+        # one-thread sweep worker built kernels differing in the last bits, and their wear
+        # results by ~1e-13 (session 12). Built once per mesh; the solve is unaffected.
+        with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
+            kern = kern + _layered_cup_correction(model, nt, nph, ds_t, ds_p)
     else:
         raise ValueError(
             f"model = {model!r}; allowed: HalfSpaceModel or LayeredModel")
