@@ -640,9 +640,9 @@ class PinThreads(_WorkerPlugin):
     """A worker plugin that pins the worker's numerical libraries to one thread.
 
     It sets :data:`WORKER_ENV` in the worker's environment (for libraries loaded later and for
-    child processes) and, where ``threadpoolctl`` is installed, limits the thread pools already
-    loaded. Variables read when a library loads (OpenBLAS, OpenMP) only take full effect when
-    the worker process starts with them: a ``LocalCluster`` from :func:`sweep_client` does; for
+    child processes) and limits the thread pools already loaded (``threadpoolctl``).
+    Variables read when a library loads (OpenBLAS, OpenMP) only take full effect when the
+    worker process starts with them: a ``LocalCluster`` from :func:`sweep_client` does; for
     workers started by hand see docs/cluster.md.
     """
 
