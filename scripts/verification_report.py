@@ -12,14 +12,18 @@ import time
 from pathlib import Path
 
 from hipwear.verification import rows_to_table, run_all
-from hipwear.verification.lubrication import hd_table
+from hipwear.verification.lubrication import couette_scheme_table, hd_table
 
 DISCUSSION = """### Reading the table
 
-* **Grid convergence.** The central film is converged to about 1 % from 96² to 192² in every
-  case. The minimum film sits in the narrow side lobes: where the contact is large compared with
-  the cell (300 N, 1000 N) it is converged too; at 3 kN it is still rising at 192² (the lobes
-  are a cell or two wide), so those h_min values are lower bounds, not results.
+* **Grid convergence.** The central film changes by 1–4 % from 96² to 192², always
+  downwards: 1.2–1.3 % at 3 kN, 4.3 % at 300 N, 3.4 % at 1000 N. It still falls by 1.7–2.5 %
+  from 128² to 192². (Sessions 1–11 called it converged to 1 %; that was true of the 3 kN rows
+  only.) The cause is the first-order upwind Couette term: see the second-order comparison
+  below. The minimum film sits in the narrow side lobes. Where the contact is large compared
+  with the cell (300 N, 1000 N), h_min moves by ≤ 3 %. At 3 kN it is still rising at 192²,
+  because the lobes are a cell or two wide, so those h_min values are lower bounds, not
+  results.
 * **h_min** agrees with Hamrock–Dowson within 8–15 % wherever it is resolved, for the hip and
   for the ball on a plane alike.
 * **h_c** is 30–45 % below the formula in every case, and the ball on a plane of the same R_x,
@@ -28,6 +32,17 @@ DISCUSSION = """### Reading the table
   (Moes M = 17–540) where the formula's central-film fit is weakest. Inside the range the
   formula was fitted on (ball on a plane, M ≈ 1.5, the last row of the `hipwear verify`
   table) the same solver gives h_c within 6 % of it. Nothing was tuned.
+"""
+
+SCHEME_DISCUSSION = """The experimental second-order scheme (`couette_scheme = 2`) approaches
+from the other side. At 192² the two schemes are still 5–9 % apart in h_c. The second-order
+one moves less from 128² to 192² (0.4–1.4 %), so the mesh-converged film lies between them,
+nearer the second-order value. The default scheme's films are therefore likely a few per cent
+too thick at these meshes, and its ratios to Hamrock–Dowson above a few per cent high. In
+the transient ProSim cycle with the Cross fluid the same bias is larger, and the λ^−2.24 wear
+law amplifies it (`docs/reproduction.md`, "The first update on its own"). On coarse meshes
+the second-order scheme can settle on the boundary-film branch, which is why it is not the
+default (NOTES.md).
 """
 
 
@@ -81,6 +96,21 @@ def main() -> None:
     lines.append(md_table(["W (N)", "ω (rad/s)", "η (mPa s)", "Moes M", "run", "h_min",
                            "h_c", "HD h_min", "HD h_c", "h_min / HD", "h_c / HD"], hd_rows))
     lines += ["", f"(computed in {time.time() - t0:.0f} s)", "", DISCUSSION]
+    t1 = time.time()
+    sizes_cs = tuple(n for n in sizes if n >= 96) or sizes
+    cs = couette_scheme_table(sizes=sizes_cs)
+    lines += ["### The Couette scheme: first against second order", "",
+              "The same steady hip solves with `SolverSettings(couette_scheme=1)` (the "
+              "default, first-order upwind) and `couette_scheme=2` (minmod-limited second "
+              "order), for the two cases whose side lobes are resolved. Films in nm.", ""]
+    cs_rows = [[f"{r['load']:.0f}", f"{r['angular_speed']:g}", f"{r['viscosity'] * 1e3:g}",
+                f"{r['scheme']}{' (default)' if r['scheme'] == 1 else ''}"]
+               + [f"{r['films'][n][1] * 1e9:.2f}" for n in sizes_cs]
+               + [f"{r['films'][n][0] * 1e9:.2f}" for n in sizes_cs] for r in cs]
+    lines.append(md_table(["W (N)", "ω (rad/s)", "η (mPa s)", "scheme"]
+                          + [f"h_c {n}²" for n in sizes_cs]
+                          + [f"h_min {n}²" for n in sizes_cs], cs_rows))
+    lines += ["", f"(computed in {time.time() - t1:.0f} s)", "", SCHEME_DISCUSSION]
     Path(a.out).write_text("\n".join(lines) + "\n")
     print(f"wrote {a.out}")
 

@@ -99,7 +99,7 @@ def _newtonian_solver(grid, model, viscosity, boundary_film, max_iterations=150,
 
 
 def _hip_step(n, load, angular_speed, viscosity, dry=False, boundary_film=1e-9,
-              radius=0.018, clearance=25e-6, inclination=np.radians(45.0)):
+              radius=0.018, clearance=25e-6, inclination=np.radians(45.0), scheme=1):
     """A steady solve of the paper's joint (half-space, Newtonian), load along the superior
     direction, flexion about the medial–lateral axis. Returns (grid, solver, solution, E′, R_x)."""
     from ..elasticity import HalfSpaceModel
@@ -107,7 +107,7 @@ def _hip_step(n, load, angular_speed, viscosity, dry=False, boundary_film=1e-9,
 
     model = HalfSpaceModel.from_materials(*CoCrMo, *CoCrMo)
     g = cup_grid(n, n, radius)
-    solver = _newtonian_solver(g, model, viscosity, boundary_film)
+    solver = _newtonian_solver(g, model, viscosity, boundary_film, scheme=scheme)
     v = np.array([-np.sin(inclination), np.cos(inclination), 0.0])
     m = np.array([np.cos(inclination), np.sin(inclination), 0.0])
     inp = StepInput(load=load * v, omega=angular_speed * m, h_static=np.full(g.shape, clearance))
@@ -117,10 +117,11 @@ def _hip_step(n, load, angular_speed, viscosity, dry=False, boundary_film=1e-9,
 
 def steady_hip(n: int, load: float, angular_speed: float, viscosity: float,
                boundary_film: float = 1e-9, radius: float = 0.018, clearance: float = 25e-6,
-               inclination: float = np.radians(45.0)):
-    """Steady EHL of the paper's joint (half-space, Newtonian). Returns (solution, E′, R_x)."""
+               inclination: float = np.radians(45.0), scheme: int = 1):
+    """Steady EHL of the paper's joint (half-space, Newtonian); ``scheme`` is the Couette
+    scheme (``SolverSettings.couette_scheme``). Returns (solution, E′, R_x)."""
     _, _, sol, e_mod, r_x = _hip_step(n, load, angular_speed, viscosity, False, boundary_film,
-                                      radius, clearance, inclination)
+                                      radius, clearance, inclination, scheme)
     return sol, e_mod, r_x
 
 
@@ -210,6 +211,23 @@ def hd_table(sizes=(64, 96, 128), cases=HD_CASES, bop_size: int = 128) -> list[d
         bop, _, _ = steady_ball_on_plane(bop_size, w, om * r, eta, r_x)
         row["ball_on_plane"] = (bop.h_min, bop.h_central)
         out.append(row)
+    return out
+
+
+def couette_scheme_table(sizes=(96, 128, 192), cases=HD_CASES[1::2]) -> list[dict]:
+    """Steady hip films (h_min, h_c) with the first-order (default) and the second-order
+    Couette scheme on several grids: the two approach the mesh-converged film from opposite
+    sides (docs/verification.md). The default cases are the ones whose side lobes are
+    resolved (300 N and 1000 N)."""
+    out = []
+    for w, om, eta in cases:
+        for scheme in (1, 2):
+            films = {}
+            for n in sizes:
+                sol, _, _ = steady_hip(n, w, om, eta, scheme=scheme)
+                films[n] = (sol.h_min, sol.h_central)
+            out.append(dict(load=w, angular_speed=om, viscosity=eta, scheme=scheme,
+                            films=films))
     return out
 
 
