@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from hipwear.verification import rows_to_table, run_all
-from hipwear.verification.lubrication import couette_scheme_table, hd_table
+from hipwear.verification.lubrication import HD_CASES, couette_scheme_table, hd_table
 
 DISCUSSION = """### Reading the table
 
@@ -98,7 +98,13 @@ def main() -> None:
     lines += ["", f"(computed in {time.time() - t0:.0f} s)", "", DISCUSSION]
     t1 = time.time()
     sizes_cs = tuple(n for n in sizes if n >= 96) or sizes
-    cs = couette_scheme_table(sizes=sizes_cs)
+    cases_cs = HD_CASES[1::2]
+    # the scheme-1 films are the hip films of the table above: only scheme 2 is solved here
+    first = [dict(load=r["load"], angular_speed=r["angular_speed"], viscosity=r["viscosity"],
+                  scheme=1, films={n: r["hip"][n] for n in sizes_cs})
+             for r in hd if (r["load"], r["angular_speed"], r["viscosity"]) in cases_cs]
+    second = couette_scheme_table(sizes=sizes_cs, cases=cases_cs, schemes=(2,))
+    cs = [row for pair in zip(first, second) for row in pair]
     lines += ["### The Couette scheme: first against second order", "",
               "The same steady hip solves with `SolverSettings(couette_scheme=1)` (the "
               "default, first-order upwind) and `couette_scheme=2` (minmod-limited second "

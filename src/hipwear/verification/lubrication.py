@@ -214,14 +214,16 @@ def hd_table(sizes=(64, 96, 128), cases=HD_CASES, bop_size: int = 128) -> list[d
     return out
 
 
-def couette_scheme_table(sizes=(96, 128, 192), cases=HD_CASES[1::2]) -> list[dict]:
+def couette_scheme_table(sizes=(96, 128, 192), cases=HD_CASES[1::2],
+                         schemes=(1, 2)) -> list[dict]:
     """Steady hip films (h_min, h_c) with the first-order (default) and the second-order
     Couette scheme on several grids: the two approach the mesh-converged film from opposite
     sides (docs/verification.md). The default cases are the ones whose side lobes are
-    resolved (300 N and 1000 N)."""
+    resolved (300 N and 1000 N). The scheme-1 films are :func:`hd_table`'s hip films, so a
+    caller that has that table may ask for ``schemes=(2,)`` only."""
     out = []
     for w, om, eta in cases:
-        for scheme in (1, 2):
+        for scheme in schemes:
             films = {}
             for n in sizes:
                 sol, _, _ = steady_hip(n, w, om, eta, scheme=scheme)
