@@ -1,6 +1,7 @@
 """Cost of the coupled EHL step and of a ProSim cycle, in DC-FFT work units (DESIGN §7).
 
-    python benchmarks/bench_ehl.py [--sizes 64,128] [--steps 100] [--json FILE]
+    python benchmarks/bench_ehl.py [--sizes 64,128] [--steps 100] [--couette-scheme 1|2]
+                                   [--json FILE]
 
 For each mesh size: the work unit (one DC-FFT deformation evaluation, measured here, in this
 run), a cold steady solve at the first load peak, a warm-started step (the same instant after a
@@ -29,9 +30,11 @@ from hipwear.model import build_model, cycle_settings  # noqa: E402
 from hipwear.results import load_peaks  # noqa: E402
 
 
-def bench(n: int, steps: int) -> dict:
-    sc = override_scenario(preset("paper"), {"numerics.n_theta": n, "numerics.n_phi": n,
-                                             "numerics.steps_per_cycle": steps})
+def bench(n: int, steps: int, scheme: int | None = None) -> dict:
+    over = {"numerics.n_theta": n, "numerics.n_phi": n, "numerics.steps_per_cycle": steps}
+    if scheme is not None:
+        over["numerics.couette_scheme"] = scheme
+    sc = override_scenario(preset("paper"), over)
     wu = time_work_unit(n, n, repeats=30)
     m = build_model(sc)
     s = m.samples
@@ -55,7 +58,7 @@ def bench(n: int, steps: int) -> dict:
     t_cycle2 = time.perf_counter() - t0
     per_step = float(np.mean(cyc2.seconds))
     return {
-        "n": n, "steps": steps, "work_unit_s": wu,
+        "n": n, "steps": steps, "couette_scheme": sc.numerics.couette_scheme, "work_unit_s": wu,
         "cold_step_s": t_cold, "cold_step_wu": t_cold / wu, "cold_newton": cold.iterations,
         "warm_step_s": t_warm, "warm_step_wu": t_warm / wu, "warm_newton": warm.iterations,
         "cycle_cold_s": t_cycle, "cycle_cold_cycles": cyc.cycles,
@@ -71,12 +74,15 @@ def main() -> None:
     ap.add_argument("--sizes", default="64,128")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--couette-scheme", type=int, default=None,
+                    help="1 or 2 (default: the paper preset's, 2)")
     a = ap.parse_args()
     rows = []
+    print(f"couette_scheme = {a.couette_scheme or preset('paper').numerics.couette_scheme}")
     print(f"{'n':>5} {'WU ms':>7} {'cold step':>16} {'warm step':>16} {'cycle cold':>16} "
           f"{'cycle warm':>16} {'warm-cycle step':>16}")
     for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.steps)
+        r = bench(n, a.steps, a.couette_scheme)
         rows.append(r)
         print(f"{n:>5} {r['work_unit_s'] * 1e3:7.3f} "
               f"{r['cold_step_s']:7.2f}s {r['cold_step_wu']:6.0f}WU "

@@ -1,6 +1,6 @@
 """Write docs/verification.md: the `hipwear verify` table and the extended Hamrock–Dowson study.
 
-    python scripts/verification_report.py [--sizes 64,96,128,192] [--out docs/verification.md]
+    python scripts/verification_report.py [--sizes 64,96,128,192,256] [--out docs/verification.md]
 
 The Hamrock–Dowson study takes several minutes (steady solves up to the largest grid).
 """
@@ -11,38 +11,51 @@ import argparse
 import time
 from pathlib import Path
 
+import numpy as np
+
 from hipwear.verification import rows_to_table, run_all
-from hipwear.verification.lubrication import HD_CASES, couette_scheme_table, hd_table
+from hipwear.verification.lubrication import (
+    HD_CASES,
+    couette_scheme_table,
+    hd_table,
+    observed_order,
+    richardson_limit,
+)
 
 DISCUSSION = """### Reading the table
 
-* **Grid convergence.** The central film changes by 1–4 % from 96² to 192², always
-  downwards: 1.2–1.3 % at 3 kN, 4.3 % at 300 N, 3.4 % at 1000 N. It still falls by 1.7–2.5 %
-  from 128² to 192². (Sessions 1–11 called it converged to 1 %; that was true of the 3 kN rows
-  only.) The cause is the first-order upwind Couette term: see the second-order comparison
-  below. The minimum film sits in the narrow side lobes. Where the contact is large compared
-  with the cell (300 N, 1000 N), h_min moves by ≤ 3 %. At 3 kN it is still rising at 192²,
-  because the lobes are a cell or two wide, so those h_min values are lower bounds, not
-  results.
-* **h_min** agrees with Hamrock–Dowson within 8–15 % wherever it is resolved, for the hip and
-  for the ball on a plane alike.
-* **h_c** is 30–45 % below the formula in every case, and the ball on a plane of the same R_x,
-  run by the same solver, is within 5–8 % of the hip. So the gap is **not** the conformal
-  geometry (a/R ≈ 0.35) but the regime: these contacts are isoviscous and extremely elastic
-  (Moes M = 17–540) where the formula's central-film fit is weakest. Inside the range the
-  formula was fitted on (ball on a plane, M ≈ 1.5, the last row of the `hipwear verify`
-  table) the same solver gives h_c within 6 % of it. Nothing was tuned.
+The films are solved with the default Couette scheme (`couette_scheme = 2`, minmod-limited
+second-order upwind); the "limit" rows are Richardson extrapolations from the three finest
+meshes with the observed order.
+
+* **Grid convergence.** Where the contact is large compared with the cell (300 N, 1000 N)
+  the central film converges at the scheme's order (observed 1.95–1.97 from 128² to 256²):
+  at 256² it is within 0.2–0.6 % of its limit, at 96² within 1.4–4.4 %. At 3 kN (Moes
+  M ≈ 500) the inlet and the side lobes are a few cells wide: the whole contact sits on the
+  1 nm boundary film at 64², h_c is 16 % below its limit at 96² and 3 % at 256² (observed
+  order 1.73–1.75). The 3 kN h_min is still rising at 256², so those values are lower
+  bounds, not results.
+* **h_min** is 16–18 % below Hamrock–Dowson wherever it is resolved (300 N, 1000 N), for the
+  hip and for the ball on a plane alike.
+* **h_c** is 38–47 % below the formula in every case (the limits: 0.53–0.62 of it), and the
+  ball on a plane of the same R_x, run by the same solver, is within 1–4.2 % of the hip's limit.
+  So the gap is **not** the conformal geometry (a/R ≈ 0.35) but the regime: these contacts
+  are isoviscous and extremely elastic (Moes M = 17–540), where the formula's central-film
+  fit is weakest. Inside the range the formula was fitted on (ball on a plane, M ≈ 1.5, the
+  last row of the `hipwear verify` table) the same solver gives h_c within 7 % of it. Nothing
+  was tuned.
 """
 
-SCHEME_DISCUSSION = """The experimental second-order scheme (`couette_scheme = 2`) approaches
-from the other side. At 192² the two schemes are still 5–9 % apart in h_c. The second-order
-one moves less from 128² to 192² (0.4–1.4 %), so the mesh-converged film lies between them,
-nearer the second-order value. The default scheme's films are therefore likely a few per cent
-too thick at these meshes, and its ratios to Hamrock–Dowson above a few per cent high. In
-the transient ProSim cycle with the Cross fluid the same bias is larger, and the λ^−2.24 wear
-law amplifies it (`docs/reproduction.md`, "The first update on its own"). On coarse meshes
-the second-order scheme can settle on the boundary-film branch, which is why it is not the
-default (NOTES.md).
+SCHEME_DISCUSSION = """The first-order scheme approaches from above and slowly: at 256² its
+central film is still 3.6–8.7 % thicker than the second-order limit (36.04 against 33.15 nm,
+78.77 against 74.04, 34.49 against 31.67, 295.75 against 285.49), and it changes by only
+0.1–0.4 % from 96² to 128² at 3 kN, which looked like convergence and is not. Its numerical
+diffusion thickens the film. In the transient ProSim cycle with the Cross fluid the same bias
+is larger (12 % in the mean per-step minimum film at 256², `examples/reference/couette-scheme/`)
+and the λ^−2.24 wear law amplifies it, which is why the second-order scheme is the default
+since session 13. On coarse meshes (≤ 64²) the second-order films are the thinner and the
+farther off, so the `quick` preset (48²) keeps the first-order one (`docs/theory.md`,
+NOTES.md).
 """
 
 
@@ -54,7 +67,7 @@ def md_table(header, rows) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--sizes", default="64,96,128,192")
+    ap.add_argument("--sizes", default="64,96,128,192,256")
     ap.add_argument("--out", default="docs/verification.md")
     a = ap.parse_args()
     sizes = tuple(int(s) for s in a.sizes.split(","))
@@ -63,7 +76,8 @@ def main() -> None:
     header, *body = rows_to_table(rows)
     n_fail = sum(not r.passed for r in rows)
     t_verify = time.time() - t0
-    hd = hd_table(sizes=sizes, bop_size=max(s for s in sizes if s <= 192))
+    bop_size = max(s for s in sizes if s <= 192)
+    hd = hd_table(sizes=sizes, bop_size=bop_size)
     lines = [
         "# Verification", "",
         "Generated by `python scripts/verification_report.py` (do not edit by hand).", "",
@@ -87,9 +101,20 @@ def main() -> None:
                             f"{hm * 1e9:.2f}", f"{hc * 1e9:.2f}", f"{r['hd_h_min'] * 1e9:.2f}",
                             f"{r['hd_h_c'] * 1e9:.2f}", f"{hm / r['hd_h_min']:.2f}",
                             f"{hc / r['hd_h_c']:.2f}"])
+        fine = sizes[-3:]
+        films = [r["hip"][n][1] for n in fine]
+        order = observed_order(fine, films)
+        if np.isfinite(order):
+            lim = richardson_limit(fine[1:], films[1:], order)
+            hd_rows.append([f"{r['load']:.0f}", f"{r['angular_speed']:g}",
+                            f"{r['viscosity'] * 1e3:g}", f"{r['moes_m']:.0f}",
+                            f"hip, limit (order {order:.2f} from {fine[0]}²–{fine[-1]}²)", "",
+                            f"{lim * 1e9:.2f}", f"{r['hd_h_min'] * 1e9:.2f}",
+                            f"{r['hd_h_c'] * 1e9:.2f}", "", f"{lim / r['hd_h_c']:.2f}"])
         bm, bc = r["ball_on_plane"]
         hd_rows.append([f"{r['load']:.0f}", f"{r['angular_speed']:g}",
-                        f"{r['viscosity'] * 1e3:g}", f"{r['moes_m']:.0f}", "ball on plane",
+                        f"{r['viscosity'] * 1e3:g}", f"{r['moes_m']:.0f}",
+                        f"ball on plane {bop_size}²",
                         f"{bm * 1e9:.2f}", f"{bc * 1e9:.2f}", f"{r['hd_h_min'] * 1e9:.2f}",
                         f"{r['hd_h_c'] * 1e9:.2f}", f"{bm / r['hd_h_min']:.2f}",
                         f"{bc / r['hd_h_c']:.2f}"])
@@ -98,19 +123,17 @@ def main() -> None:
     lines += ["", f"(computed in {time.time() - t0:.0f} s)", "", DISCUSSION]
     t1 = time.time()
     sizes_cs = tuple(n for n in sizes if n >= 96) or sizes
-    cases_cs = HD_CASES[1::2]
-    # the scheme-1 films are the hip films of the table above: only scheme 2 is solved here
-    first = [dict(load=r["load"], angular_speed=r["angular_speed"], viscosity=r["viscosity"],
-                  scheme=1, films={n: r["hip"][n] for n in sizes_cs})
-             for r in hd if (r["load"], r["angular_speed"], r["viscosity"]) in cases_cs]
-    second = couette_scheme_table(sizes=sizes_cs, cases=cases_cs, schemes=(2,))
-    cs = [row for pair in zip(first, second) for row in pair]
-    lines += ["### The Couette scheme: first against second order", "",
-              "The same steady hip solves with `SolverSettings(couette_scheme=1)` (the "
-              "default, first-order upwind) and `couette_scheme=2` (minmod-limited second "
-              "order), for the two cases whose side lobes are resolved. Films in nm.", ""]
+    # the scheme-2 films are the hip films of the table above: only scheme 1 is solved here
+    second = [dict(load=r["load"], angular_speed=r["angular_speed"], viscosity=r["viscosity"],
+                   scheme=2, films={n: r["hip"][n] for n in sizes_cs}) for r in hd]
+    first = couette_scheme_table(sizes=sizes_cs, cases=HD_CASES, schemes=(1,))
+    cs = [row for pair in zip(second, first) for row in pair]
+    lines += ["### The Couette scheme: second against first order", "",
+              "The same steady hip solves with `couette_scheme = 2` (the default, "
+              "minmod-limited second-order upwind) and `couette_scheme = 1` (first-order "
+              "upwind, the default until session 13). Films in nm.", ""]
     cs_rows = [[f"{r['load']:.0f}", f"{r['angular_speed']:g}", f"{r['viscosity'] * 1e3:g}",
-                f"{r['scheme']}{' (default)' if r['scheme'] == 1 else ''}"]
+                f"{r['scheme']}{' (default)' if r['scheme'] == 2 else ''}"]
                + [f"{r['films'][n][1] * 1e9:.2f}" for n in sizes_cs]
                + [f"{r['films'][n][0] * 1e9:.2f}" for n in sizes_cs] for r in cs]
     lines.append(md_table(["W (N)", "ω (rad/s)", "η (mPa s)", "scheme"]

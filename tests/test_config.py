@@ -494,3 +494,25 @@ def test_malformed_input_is_rejected_cleanly(name, tmp_path):
         assert field in msg and name in msg
     elif "not valid" not in msg:  # a schema error: '<dotted.field> = <value>: <allowed>'
         assert " = " in msg or ": missing" in msg
+
+
+def test_couette_scheme_defaults_to_second_order_and_reaches_the_solver():
+    from hipwear.model import solver_settings
+
+    assert Scenario().numerics.couette_scheme == 2
+    assert preset("paper").numerics.couette_scheme == 2
+    s = scenario_from_dict({"numerics": {"couette_scheme": 1}})
+    assert solver_settings(s).couette_scheme == 1
+    assert solver_settings(Scenario()).couette_scheme == 2
+    with pytest.raises(ConfigError, match=r"numerics\.couette_scheme = 3: .*\(1 or 2\)"):
+        scenario_from_dict({"numerics": {"couette_scheme": 3}})
+
+
+def test_reference_outputs_pin_the_scheme_they_were_computed_with():
+    # every reference made before session 13 used the first-order scheme; their configs say so,
+    # so that they still reproduce with the second-order default
+    ref = EXAMPLES / "reference"
+    for f in ("paper-numerics-64/config.toml", "paper-numerics-128/config.toml",
+              "paper-256/scenario.toml", "paper-256/scenario_preworn.toml",
+              "first-update/spherical.toml", "first-update/preworn.toml"):
+        assert load_scenario(ref / f).numerics.couette_scheme == 1, f

@@ -345,7 +345,9 @@ def test_the_diamond_truncation_is_the_box_one_without_its_corners(periodic):
     m_box, m_dia = built["box"].matrix, built["diamond"].matrix
     ii, jj = solver._offset_i, solver._offset_j
     dist1 = np.abs(ii[:, None] - ii[None, :]) + np.abs(jj[:, None] - jj[None, :])
-    np.testing.assert_array_equal(m_dia, np.where(dist1 <= 1, m_box, 0.0))
+    # equal to rounding: the stencil products group their sums by the number of offsets
+    np.testing.assert_allclose(m_dia, np.where(dist1 <= 1, m_box, 0.0), rtol=1e-13, atol=0)
+    assert np.all((m_dia == 0) == (np.where(dist1 <= 1, m_box, 0.0) == 0))
     assert np.count_nonzero(m_box[dist1 == 2]) > 0  # the corners the diamond drops
 
     def entries(pre):

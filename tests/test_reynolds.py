@@ -6,6 +6,7 @@ import pytest
 from hipwear.grid import cup_grid
 from hipwear.lubrication import reynolds
 from hipwear.verification.lubrication import (
+    couette_transport_error,
     squeeze_film_load,
     squeeze_film_pressure,
     squeeze_film_solution,
@@ -147,3 +148,17 @@ def test_jacobians_on_a_patch_with_four_dirichlet_sides():
     leak = (A @ np.ones(g.shape).ravel()).reshape(g.shape)
     assert np.all(leak[0] < 0) and np.all(leak[-1] < 0)
     assert np.all(leak[:, 0] < 0) and np.all(leak[:, -1] < 0)
+
+
+@pytest.mark.parametrize("scheme, order", [(1, 1.0), (2, 2.0)])
+def test_couette_term_converges_at_its_order_to_the_closed_form(scheme, order):
+    # manufactured film on the rigid rotation: ∇·(h v) = v·∇h in closed form
+    # (verification.lubrication.couette_transport_error). Measured L1 errors 32² → 256²:
+    # scheme 1 1.6e-1 … 2.0e-2 (order 0.97–1.00), scheme 2 3.1e-2 … 5.4e-4 (1.76–1.98), so at
+    # 64² → 128² each is within 0.05 of its asymptotic order
+    e = [couette_transport_error(n, scheme) for n in (32, 64, 128)]
+    assert e[0] > e[1] > e[2]
+    assert abs(np.log2(e[1] / e[2]) - order) < 0.05 * order
+    # the second-order scheme is 5× the more accurate one already at 32² (3.1e-2 vs 1.6e-1)
+    if scheme == 2:
+        assert e[0] < 0.2 * couette_transport_error(32, 1)

@@ -658,6 +658,10 @@ class Numerics(_Model):
     periodicity_tolerance: Real = _f(1e-3, gt=0, lt=1)
     max_iterations: Int = _f(200, ge=1, le=10**7)
     max_cycles: Int = _f(10, ge=1, le=1000)
+    couette_scheme: Int = _f(
+        2, ge=1, le=2,
+        description="the film on the cell faces in the Couette term of Eq. 13: 1 = first-order "
+                    "upwind, 2 = second-order upwind with the minmod limiter (1 or 2)")
 
     @model_validator(mode="after")
     def _schedule(self) -> Numerics:

@@ -119,7 +119,8 @@ def solver_settings(scenario: Scenario) -> SolverSettings:
     n = scenario.numerics
     return SolverSettings(boundary_film=scenario.wear.boundary_film,
                           pressure_tolerance=n.pressure_tolerance,
-                          load_tolerance=n.load_tolerance, max_iterations=n.max_iterations)
+                          load_tolerance=n.load_tolerance, max_iterations=n.max_iterations,
+                          couette_scheme=n.couette_scheme)
 
 
 def cycle_settings(scenario: Scenario) -> CycleSettings:

@@ -106,9 +106,14 @@ class SolverSettings:
     # 2e-5 (both meet the same tolerances); 1.0 costs Newton iterations (1.03 → 1.18 at 64²)
     gmres_forcing: float = 0.3
     gmres_maxiter: int = 200
-    # 1: first-order upwind (default). 2: minmod-limited second-order upwind; experimental: on
-    # coarse grids it can settle on the boundary-film branch (h = h_b over the whole contact)
-    couette_scheme: int = 1
+    # the face film of the Couette term (reynolds.residual): 2 = minmod-limited second-order
+    # upwind (default since session 13), 1 = first-order upwind. Measured (docs/theory.md,
+    # NOTES.md): on the Couette term's closed form the L1 orders are 2 and 1; on the steady
+    # Hamrock–Dowson cases scheme 2 converges at order 2 from 96² (h_c within ≈ 1 % of its
+    # Richardson limit at 192²) while scheme 1 is still 5–8 % thick there. On coarse meshes
+    # (≤ 64²) scheme 2's films are too thin (≈ 10–45 %) and it reaches the boundary film
+    # h_b, scheme 1's too thick (≈ 10–15 %): the `quick` preset (48²) keeps scheme 1
+    couette_scheme: int = 2
     # refactorise the stored preconditioner when GMRES needed more than this many iterations
     refresh_after: int = 20
     # ... or when it has aged: a solve needs more than ``refresh_growth`` × the iterations per
@@ -127,6 +132,8 @@ class SolverSettings:
     step_preconditioners: bool = True
 
     def __post_init__(self):
+        if self.couette_scheme not in (1, 2):
+            raise ValueError(f"solver: couette_scheme = {self.couette_scheme!r}; allowed: 1 or 2")
         if self.preconditioner not in ("truncated", "distributive"):
             raise ValueError(f"solver: preconditioner = {self.preconditioner!r}; allowed: "
                              f"'truncated', 'distributive'")
