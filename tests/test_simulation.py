@@ -252,3 +252,27 @@ def test_convergence_study_reports_changes_to_the_finer_value(tmp_path):
     expect = abs(coarse["total_volume"] - fine["total_volume"]) / fine["total_volume"]
     assert coarse["change_to_finer"] == pytest.approx(expect)
     assert (tmp_path / "convergence.csv").read_text().count("\n") == 3
+
+
+def test_dry_contact_solves_run_on_one_blas_thread(monkeypatch):
+    # with OpenBLAS's default threads and a busy second core the dense contact-set solves
+    # slowed the quick study's dry baseline 18× (11 min 42 s against 38 s, session 13)
+    import threadpoolctl
+
+    from hipwear.lubrication.ehl import StepInput
+
+    m = build_model(_scenario({"wear": {"mode": "dry"}}))
+    seen, solve = [], np.linalg.solve
+
+    def spy(a, b):
+        seen.append({i["num_threads"] for i in threadpoolctl.threadpool_info()
+                     if i["user_api"] == "blas"})
+        return solve(a, b)
+
+    monkeypatch.setattr(np.linalg, "solve", spy)
+    s = m.samples
+    k = int(np.argmax(np.linalg.norm(s.load, axis=1)))
+    sol = m.solver.solve_dry(StepInput(load=s.load[k], omega=np.zeros(3),
+                                       h_static=m.h_static()))
+    assert seen and all(t == {1} for t in seen)
+    assert sol.load_residual < 1e-4

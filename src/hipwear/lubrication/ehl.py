@@ -74,6 +74,20 @@ def _fmt_inputs(inputs: dict) -> str:
     return ", ".join(parts)
 
 
+_BLAS_CONTROLLER = None
+
+
+def _one_blas_thread():
+    """A context that limits the loaded BLAS libraries to one thread (``threadpoolctl``; the
+    controller is made once, which makes entering the context ≈ 0.04 ms instead of 0.5 ms)."""
+    global _BLAS_CONTROLLER
+    if _BLAS_CONTROLLER is None:
+        import threadpoolctl
+
+        _BLAS_CONTROLLER = threadpoolctl.ThreadpoolController()
+    return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
+
+
 @dataclass(frozen=True)
 class SolverSettings:
     """Tolerances and limits of the coupled step solve."""
@@ -668,7 +682,16 @@ class EHLSolver:
         (dense, |C| + 3 unknowns). Cells with p < 0 leave C; cells outside C with h < h_b join
         it; repeat until neither happens. Robust where the semismooth Newton cycles (very
         conforming, worn cups); cost grows as |C|³.
+
+        The dense solves run on one BLAS thread: with OpenBLAS's default threads and another
+        busy process on a 2-core machine the quick study's dry baseline took 11 min 42 s of
+        update time, against 38 s on one thread with the same neighbour, and the same bits
+        (session 13; 48 s on a quiet machine with the default threads).
         """
+        with _one_blas_thread():
+            return self._solve_dry(inp, p0, e0, max_iterations)
+
+    def _solve_dry(self, inp, p0, e0, max_iterations) -> StepSolution:
         t0 = time.perf_counter()
         st = self.settings
         hb = st.boundary_film
