@@ -123,10 +123,11 @@ class SolverSettings:
     # the face film of the Couette term (reynolds.residual): 2 = minmod-limited second-order
     # upwind (default since session 13), 1 = first-order upwind. Measured (docs/theory.md,
     # NOTES.md): on the Couette term's closed form the L1 orders are 2 and 1; on the steady
-    # Hamrock–Dowson cases scheme 2 converges at order 2 from 96² (h_c within ≈ 1 % of its
-    # Richardson limit at 192²) while scheme 1 is still 5–8 % thick there. On coarse meshes
-    # (≤ 64²) scheme 2's films are too thin (≈ 10–45 %) and it reaches the boundary film
-    # h_b, scheme 1's too thick (≈ 10–15 %): the `quick` preset (48²) keeps scheme 1
+    # Hamrock–Dowson cases scheme 2 converges at order ≈ 2 (300 N, 1000 N: h_c within ≈ 1 %
+    # of its Richardson limit at 192²; 3 kN: 5 %, 3 % at 256²) while scheme 1 is still 5–10 %
+    # thick at 192². On coarse meshes (≤ 64²) scheme 2's films are too thin (≈ 10–45 %) and
+    # reach the boundary film h_b, scheme 1's too thick (≈ 10–15 %): the `quick` preset (48²)
+    # keeps scheme 1
     couette_scheme: int = 2
     # refactorise the stored preconditioner when GMRES needed more than this many iterations
     refresh_after: int = 20
