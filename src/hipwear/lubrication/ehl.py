@@ -686,8 +686,8 @@ class EHLSolver:
 
         The dense solves run on one BLAS thread: with OpenBLAS's default threads and another
         busy process on a 2-core machine the quick study's dry baseline took 11 min 42 s of
-        update time, against 38 s on one thread with the same neighbour, and the same bits
-        (session 13; 48 s on a quiet machine with the default threads).
+        update time, against 38 s on one thread with the same neighbour, with results equal to
+        ≤ 6e-15 relative (session 13; 48 s on a quiet machine with the default threads).
         """
         with _one_blas_thread():
             return self._solve_dry(inp, p0, e0, max_iterations)
