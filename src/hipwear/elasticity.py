@@ -46,7 +46,8 @@ from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
-import threadpoolctl
+
+from ._blas import one_blas_thread
 
 if TYPE_CHECKING:  # pragma: no cover
     from hipwear.grid import SphereGrid
@@ -601,7 +602,7 @@ def influence_coefficients(model: HalfSpaceModel | LayeredModel, n_theta: int, n
         # (0.3.31, numpy 2.4) splits a product's sums by thread, so a two-thread process and a
         # one-thread sweep worker built kernels differing in the last bits, and their wear
         # results by ~1e-13 (session 12). Built once per mesh; the solve is unaffected.
-        with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
+        with one_blas_thread():
             kern = kern + _layered_cup_correction(model, nt, nph, ds_t, ds_p)
     else:
         raise ValueError(

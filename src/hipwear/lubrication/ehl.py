@@ -37,6 +37,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .. import krylov
+from .._blas import one_blas_thread
 from ..grid import SphereGrid
 from . import reynolds
 
@@ -72,20 +73,6 @@ def _fmt_inputs(inputs: dict) -> str:
         elif not isinstance(v, np.ndarray):
             parts.append(f"{k}={v}")
     return ", ".join(parts)
-
-
-_BLAS_CONTROLLER = None
-
-
-def _one_blas_thread():
-    """A context that limits the loaded BLAS libraries to one thread (``threadpoolctl``; the
-    controller is made once, which makes entering the context ≈ 0.04 ms instead of 0.5 ms)."""
-    global _BLAS_CONTROLLER
-    if _BLAS_CONTROLLER is None:
-        import threadpoolctl
-
-        _BLAS_CONTROLLER = threadpoolctl.ThreadpoolController()
-    return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
 
 
 @dataclass(frozen=True)
@@ -689,7 +676,7 @@ class EHLSolver:
         update time, against 38 s on one thread with the same neighbour, with results equal to
         ≤ 6e-15 relative (session 13; 48 s on a quiet machine with the default threads).
         """
-        with _one_blas_thread():
+        with one_blas_thread():
             return self._solve_dry(inp, p0, e0, max_iterations)
 
     def _solve_dry(self, inp, p0, e0, max_iterations) -> StepSolution:

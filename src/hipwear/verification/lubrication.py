@@ -73,7 +73,7 @@ def case_squeeze_film() -> list[Row]:
     return rows
 
 
-# --- steady EHL against Hamrock–Dowson (DESIGN §5.4) -------------------------------------------
+# --- the Couette term against its closed form ------------------------------------------------
 def couette_transport_error(n: int, scheme: int, radius: float = 0.018,
                             omega=(0.4, 1.3, 0.0), axis=(0.6, 0.8, 0.0)) -> float:
     """Error of the discrete Couette term of Eq. 13 against its closed form, for a smooth film.
@@ -110,8 +110,8 @@ def couette_transport_error(n: int, scheme: int, radius: float = 0.018,
 @register("Couette term: order of accuracy")
 def case_couette_order() -> list[Row]:
     """Observed L1 order of the discrete ∇·(h v) of both Couette schemes (64² → 128²) against
-    the closed form of :func:`couette_transport_error`: 1.00 and 1.95 measured, approaching 1
-    and 2 from 16² on (0.97/1.00/1.00/1.00 and 1.76/1.92/1.95/1.98 for 32²–256²)."""
+    the closed form of :func:`couette_transport_error`: 1.00 and 1.95 measured (0.97–1.00 and
+    1.76–1.98 over the doublings from 16² to 256²)."""
     case = "Couette term"
     rows = []
     for scheme, order in ((1, 1.0), (2, 2.0)):
@@ -121,6 +121,7 @@ def case_couette_order() -> list[Row]:
     return rows
 
 
+# --- steady EHL against Hamrock–Dowson (DESIGN §5.4) -------------------------------------------
 CoCrMo = (210e9, 0.3)
 
 
