@@ -22,6 +22,7 @@ from .config import GaussianShape as CfgGaussian
 from .config import MeasuredShape as CfgMeasured
 from .config import Scenario
 from .grid import SphereGrid, cup_grid, head_grid
+from .lubrication import kernels
 from .lubrication.cycle import CycleSettings
 from .lubrication.ehl import EHLSolver, SolverSettings
 
@@ -173,7 +174,8 @@ def build_model(scenario: Scenario, steps_per_cycle: int | None = None) -> Model
     fluid = make_rheology(scenario)
     elastic = make_elastic_model(scenario)
     op = elasticity.deformation_operator(elastic, grid)
+    film_terms = kernels.cross_film_terms(fluid) if isinstance(fluid, rheology.Cross) else None
     solver = EHLSolver(grid, op, op.kernel, fluid.viscosity, fluid.derivative,
-                       solver_settings(scenario))
+                       solver_settings(scenario), film_terms=film_terms)
     return Model(scenario, grid, head, samples, shape, departure, fluid, elastic, solver,
                  composite_modulus(scenario), scenario.bearing.resolved_clearance)

@@ -27,6 +27,7 @@ for what the Newton step needs (inexact Newton forcing).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -39,7 +40,7 @@ import scipy.sparse.linalg as spla
 from .. import krylov
 from .._blas import one_blas_thread
 from ..grid import SphereGrid
-from . import reynolds
+from . import kernels, reynolds
 
 __all__ = [
     "ConvergenceError",
@@ -276,13 +277,18 @@ class EHLSolver:
         viscosity: Callable[[np.ndarray], np.ndarray],
         viscosity_derivative: Callable[[np.ndarray], np.ndarray],
         settings: SolverSettings | None = None,
+        film_terms: Callable | None = None,
     ):
+        """``film_terms(h, speed, h_floor) -> (ε, dε/dh, η)``, optional: a compiled form of
+        :meth:`_eps` for the fluid of ``viscosity`` (:func:`.kernels.cross_film_terms`), which
+        must give the same values."""
         self.grid = grid
         self.geom = reynolds.face_geometry(grid)
         self.deform = deformation
         self.kernel = kernel
         self.eta = viscosity
         self.deta = viscosity_derivative
+        self.film_terms = film_terms
         self.settings = settings or SolverSettings()
         nt, nph = grid.shape
         self.n = nt * nph
@@ -382,6 +388,10 @@ class EHLSolver:
         return h, d
 
     def _eps(self, h: np.ndarray, speed: np.ndarray):
+        """ε = h³/η(|v|/h), dε/dh (with the shear-thinning term) and η at the cells (Eq.
+        14–15), the film floored at 1e-3 h_b."""
+        if self.film_terms is not None:
+            return self.film_terms(h, speed, 1e-3 * self.settings.boundary_film)
         hs = np.maximum(h, 1e-3 * self.settings.boundary_film)
         rate = speed / hs
         eta = self.eta(rate)
@@ -419,8 +429,6 @@ class EHLSolver:
         a_st, b_st = reynolds.jacobian_stencils(self.geom, p, h, eps, deps, ut, up, inp.dt,
                                                 scheme)
         offs_b = reynolds.OFFSETS_9 if scheme == 2 else reynolds.OFFSETS_5
-        a_mat = reynolds.stencil_pattern(p.shape, reynolds.OFFSETS_5).csr(a_st)
-        b_mat = reynolds.stencil_pattern(p.shape, offs_b).csr(b_st)
         # diagonal of B K: Σ_s B_s(i) K(s), s over the stencil offsets of B
         bk_diag = np.tensordot(self._kernel_at(offs_b), b_st, axes=1).ravel()
         a_diag = a_st[0].ravel()
@@ -428,7 +436,7 @@ class EHLSolver:
         s_l = 1.0 / np.maximum(diag, 1e-300 + 1e-12 * diag.max())
         s_h = 1.0 / self.k_self
         coupled = np.abs(bk_diag) > 1e-4 * np.abs(a_diag)
-        jac = _Jacobian(a_mat, b_mat, a_st, b_st, offs_b)
+        jac = _Jacobian(a_st, b_st, offs_b)
         return (s_l.reshape(p.shape), s_h), jac, coupled
 
     def _kernel_at(self, offsets) -> np.ndarray:
@@ -529,16 +537,15 @@ class EHLSolver:
             nrm = self.normals_flat  # (3, n)
 
             # exact Jacobian-vector product
-            def matvec(x, a_mat=jac.a, b_mat=jac.b, s_l=s_l, rey=rey, cav=cav, nrm=nrm,
-                       s_h=s_h):
+            def matvec(x, jac_=jac, s_l=s_l, rey=rey, cav=cav, nrm=nrm, s_h=s_h):
                 nonlocal matvecs
                 matvecs += 1
                 dp = x[:n]
                 de = x[n:]
                 dh = self.deform(dp.reshape(shape)).ravel() - de @ nrm
                 out = np.empty(n + 3)
-                r_rey = -s_l * (a_mat @ dp + b_mat @ dh)
-                out[:n] = np.where(rey, r_rey, np.where(cav, dp, s_h * dh))
+                # where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh)), compiled
+                jac_.rows(dp.reshape(shape), dh.reshape(shape), s_l, s_h, rey, cav, out[:n])
                 out[n:] = self.area_n @ dp
                 return out
 
@@ -951,11 +958,41 @@ class EHLSolver:
 
 @dataclass(frozen=True, eq=False)
 class _Jacobian:
-    """The Reynolds Jacobians of one iterate: CSR for products, stencils for the
-    preconditioner."""
+    """The Reynolds Jacobians of one iterate as stencils (A on OFFSETS_5, B on ``offsets_b``);
+    the Newton products apply them as stencils (:meth:`rows`), the preconditioner builds take
+    the CSR matrices, made only when asked for."""
 
-    a: sp.csr_matrix
-    b: sp.csr_matrix
     a_st: np.ndarray
     b_st: np.ndarray
     offsets_b: tuple
+
+    @functools.cached_property
+    def a(self) -> sp.csr_matrix:
+        return reynolds.stencil_pattern(self.a_st.shape[1:], reynolds.OFFSETS_5).csr(self.a_st)
+
+    @functools.cached_property
+    def b(self) -> sp.csr_matrix:
+        return reynolds.stencil_pattern(self.b_st.shape[1:], self.offsets_b).csr(self.b_st)
+
+    @functools.cached_property
+    def _by_column(self):
+        nph = self.a_st.shape[2]
+        a_o, b_o = _column_order(reynolds.OFFSETS_5, nph), _column_order(self.offsets_b, nph)
+        return (np.ascontiguousarray(self.a_st[a_o[0]]), a_o[1], a_o[2],
+                np.ascontiguousarray(self.b_st[b_o[0]]), b_o[1], b_o[2])
+
+    def rows(self, dp, dh, s_l, s_h, rey, cav, out) -> None:
+        """``out = where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh))`` (flat rows; ``dp``
+        and ``dh`` on the mesh), summed as ``A @ dp + B @ dh`` with the CSR matrices would
+        (bit for bit: :func:`.kernels.reynolds_rows`)."""
+        kernels.reynolds_rows(*self._by_column, dp, dh, s_l, float(s_h), rey, cav, out)
+
+
+@functools.cache
+def _column_order(offsets: tuple, nph: int):
+    """The stencil offsets in the order of their CSR columns (ascending di·nφ + dj): the
+    slots, di and dj."""
+    order = sorted(range(len(offsets)), key=lambda k: offsets[k][0] * nph + offsets[k][1])
+    di = np.array([offsets[k][0] for k in order], dtype=np.int64)
+    dj = np.array([offsets[k][1] for k in order], dtype=np.int64)
+    return np.array(order, dtype=np.int64), di, dj

@@ -31,11 +31,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..grid import SphereGrid
+from . import kernels
 
 __all__ = [
-    "FaceGeometry", "face_geometry", "velocity_fluxes", "residual", "jacobians",
-    "jacobian_stencils", "StencilPattern", "stencil_pattern", "box_offsets",
-    "OFFSETS_5", "OFFSETS_9",
+    "FaceGeometry", "face_geometry", "velocity_fluxes", "residual", "residual_plain",
+    "jacobians", "jacobian_stencils", "jacobian_stencils_plain", "StencilPattern",
+    "stencil_pattern", "box_offsets", "OFFSETS_5", "OFFSETS_9",
 ]
 
 
@@ -97,6 +98,9 @@ def _upwind_stencil(h: np.ndarray, u: np.ndarray, axis: int, scheme: int):
     the neighbouring films (an unlimited linear upwind face film turns negative at the steep
     inlet of the contact). Next to the rim it falls back to first order.
     Returns ``[(i_up, w_up), (i_upup, w_upup), (i_down, w_down)]``, each of the faces' shape.
+
+    This is the plain (index-array) form; the solver uses :func:`_upwind_weights`, the same
+    weights by array slices (the tests compare the two bit for bit).
     """
     n_along = h.shape[axis]
     f = np.arange(n_along - 1)
@@ -112,17 +116,51 @@ def _upwind_stencil(h: np.ndarray, u: np.ndarray, axis: int, scheme: int):
     w_dn = np.zeros(u.shape)
     if scheme == 2:
         take = _take(h, axis)
-        a = take(i_up) - take(i_uu)
-        b = take(i_dn) - take(i_up)
-        lim = valid & (a * b > 0)
-        first = lim & (np.abs(a) <= np.abs(b))  # h_f = 1.5 h_up − 0.5 h_upup
-        second = lim & ~first  # h_f = 0.5 h_up + 0.5 h_down
-        w_up = np.where(first, 1.5, np.where(second, 0.5, 1.0))
-        w_uu = np.where(first, -0.5, 0.0)
-        w_dn = np.where(second, 0.5, 0.0)
+        w_up, w_uu, w_dn = _limiter_weights(take(i_up), take(i_uu), take(i_dn), valid)
     elif scheme != 1:
         raise ValueError(f"reynolds: couette_scheme = {scheme!r}; allowed: 1 or 2")
     return [(i_up, w_up), (i_uu, w_uu), (i_dn, w_dn)]
+
+
+def _limiter_weights(h_up, h_uu, h_dn, valid):
+    """Weights of (h_up, h_upup, h_down) in the minmod-limited face film (scheme 2)."""
+    a = h_up - h_uu
+    b = h_dn - h_up
+    lim = valid & (a * b > 0)
+    first = lim & (np.abs(a) <= np.abs(b))  # h_f = 1.5 h_up − 0.5 h_upup
+    second = lim & ~first  # h_f = 0.5 h_up + 0.5 h_down
+    w_up = np.where(first, 1.5, np.where(second, 0.5, 1.0))
+    w_uu = np.where(first, -0.5, 0.0)
+    w_dn = np.where(second, 0.5, 0.0)
+    return w_up, w_uu, w_dn
+
+
+def _upwind_weights(h: np.ndarray, u: np.ndarray, axis: int):
+    """The scheme-2 stencil of :func:`_upwind_stencil` by array slices, without index arrays.
+
+    Returns ``pos = u > 0`` and the films and weights of the three cells of every interior
+    face: ``(h_up, w_up), (h_upup, w_upup), (h_down, w_down)``. For ``pos`` the upwind cell
+    is the face's lower neighbour f (upup f − 1, down f + 1), else the upper one f + 1 (upup
+    f + 2, down f). An upup cell off the mesh (the faces next to the rim) has weight 0 and the
+    film of the nearest cell, as the clipped index of the plain form gives.
+    """
+    hm = h if axis == 0 else h.T
+    lo, hi = hm[:-1], hm[1:]
+    lolo = np.concatenate([hm[:1], hm[:-2]])  # cell f − 1 (row 0: cell 0, weight 0)
+    hihi = np.concatenate([hm[2:], hm[-1:]])  # cell f + 2 (last row: cell n − 1, weight 0)
+    um = u if axis == 0 else u.T
+    pos = um > 0
+    n_f = hm.shape[0] - 1
+    f = np.arange(n_f)[:, None]
+    valid = np.where(pos, f >= 1, f <= n_f - 2)
+    h_up = np.where(pos, lo, hi)
+    h_uu = np.where(pos, lolo, hihi)
+    h_dn = np.where(pos, hi, lo)
+    w_up, w_uu, w_dn = _limiter_weights(h_up, h_uu, h_dn, valid)
+    out = [(h_up, w_up), (h_uu, w_uu), (h_dn, w_dn)]
+    if axis == 1:
+        return pos.T, [(x.T, w.T) for x, w in out]
+    return pos, out
 
 
 def _take(a: np.ndarray, axis: int):
@@ -139,13 +177,12 @@ def _face_film(h: np.ndarray, u: np.ndarray, axis: int, scheme: int) -> np.ndarr
         # (1 · h_up + 0 · h_upup + 0 · h_down), without its index arrays
         lo, hi = (h[:-1], h[1:]) if axis == 0 else (h[:, :-1], h[:, 1:])
         return np.where(u > 0, lo, hi)
-    take = _take(h, axis)
-    return sum(w * take(i) for i, w in _upwind_stencil(h, u, axis, scheme))
-
-
-def _face_weights(idx: np.ndarray, h: np.ndarray, u: np.ndarray, axis: int, scheme: int):
-    take = _take(idx, axis)
-    return [(take(i), w) for i, w in _upwind_stencil(h, u, axis, scheme)]
+    if scheme != 2:
+        raise ValueError(f"reynolds: couette_scheme = {scheme!r}; allowed: 1 or 2")
+    # the plain form is sum(w * take(i) for i, w in _upwind_stencil(h, u, axis, 2)); the
+    # same sum by slices, in the same order (bit for bit, tested)
+    _, ((h_up, w_up), (h_uu, w_uu), (h_dn, w_dn)) = _upwind_weights(h, u, axis)
+    return w_up * h_up + w_uu * h_uu + w_dn * h_dn
 
 
 def _conductances(geom: FaceGeometry, eps: np.ndarray):
@@ -155,6 +192,16 @@ def _conductances(geom: FaceGeometry, eps: np.ndarray):
     c_r0 = eps[:, 0] * geom.g_rim
     c_r1 = eps[:, -1] * geom.g_rim
     return c_t, c_p, c_r0, c_r1
+
+
+def _check_scheme(scheme) -> int:
+    if scheme not in (1, 2) or isinstance(scheme, bool):
+        raise ValueError(f"reynolds: couette_scheme = {scheme!r}; allowed: 1 or 2")
+    return int(scheme)
+
+
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def residual(
@@ -168,7 +215,31 @@ def residual(
     dt: float,
     scheme: int = 2,
 ) -> np.ndarray:
-    """Discrete Reynolds residual ``L_i`` (m³/s) of every cell; ``eps = h³/η``."""
+    """Discrete Reynolds residual ``L_i`` (m³/s) of every cell; ``eps = h³/η``.
+
+    Computed by the compiled :func:`.kernels.residual`, which equals :func:`residual_plain`
+    (the definition, in numpy) bit for bit."""
+    scheme = _check_scheme(scheme)
+    has_old = h_old is not None and bool(np.isfinite(dt))
+    p, h = _f64(p), _f64(h)
+    return kernels.residual(
+        p, h, _f64(eps), _f64(u_theta), _f64(u_phi), _f64(h_old) if has_old else h,
+        has_old, float(dt), geom.area, geom.g_theta, geom.g_phi, geom.g_rim,
+        float(geom.g_trim[0]), float(geom.g_trim[1]), scheme)
+
+
+def residual_plain(
+    geom: FaceGeometry,
+    p: np.ndarray,
+    h: np.ndarray,
+    eps: np.ndarray,
+    u_theta: np.ndarray,
+    u_phi: np.ndarray,
+    h_old: np.ndarray | None,
+    dt: float,
+    scheme: int = 2,
+) -> np.ndarray:
+    """:func:`residual` in numpy array statements: the definition the kernel follows."""
     c_t, c_p, c_r0, c_r1 = _conductances(geom, eps)
     out = np.zeros_like(p)
     # Poiseuille: net inflow Σ C (p_nb − p_i)
@@ -279,9 +350,10 @@ def _couette_b(b: np.ndarray, slot: dict, h: np.ndarray, u_theta: np.ndarray,
     """Add the interior faces' Couette terms of ``B = ∂L/∂h`` to the stencil ``b``.
 
     Each face's −6 U_f times the weights of its upwind cells (:func:`_upwind_stencil`). For
-    the first-order scheme the upwind cell is the face's lower (U_f > 0) or upper neighbour,
-    and the terms are added by slices, in the same order and with the same values as the
-    general loop (``general=True`` forces the loop; the tests compare the two).
+    both schemes the terms are added by slices (for the first-order one the upwind cell is the
+    face's lower (U_f > 0) or upper neighbour), in the same order and with the same values as
+    the general loop (``general=True`` forces the loop; the tests compare the two bit for
+    bit).
     """
     C = slot[(0, 0)]
     if scheme == 1 and not general:
@@ -300,6 +372,29 @@ def _couette_b(b: np.ndarray, slot: dict, h: np.ndarray, u_theta: np.ndarray,
                 b[slot[(0, -1)], :, 1:] -= v_lo
                 b[slot[(0, 1)], :, :-1] += v_hi
                 b[C, :, 1:] -= v_hi
+        return
+    if scheme == 2 and not general:
+        # the loop below by slices: the same additions in the same order (cell kind, then
+        # offset d ascending, lower row then upper), with the cells' offsets from the face's
+        # lower cell known from the flow direction instead of found by comparing index arrays
+        for axis, uf in ((0, u_theta[1:-1]), (1, u_phi[:, 1:-1])):
+            lo = (slice(None), slice(0, -1)) if axis == 1 else (slice(0, -1), slice(None))
+            hi = (slice(None), slice(1, None)) if axis == 1 else (slice(1, None), slice(None))
+            pos, cells = _upwind_weights(h, uf, axis)
+            neg = ~pos
+            # d for U > 0 and for U ≤ 0: up (0, 1), upup (−1, 2), down (1, 0)
+            for (_, w), (d_pos, d_neg) in zip(cells, ((0, 1), (-1, 2), (1, 0))):
+                val = -6.0 * uf * w
+                nz = w != 0
+                for dd, sel in sorted(((d_pos, pos & nz), (d_neg, neg & nz)),
+                                      key=lambda t: t[0]):
+                    if not sel.any():
+                        continue
+                    v = np.where(sel, val, 0.0)
+                    o_lo = (dd, 0) if axis == 0 else (0, dd)
+                    o_hi = (dd - 1, 0) if axis == 0 else (0, dd - 1)
+                    b[(slot[o_lo], *lo)] += v
+                    b[(slot[o_hi], *hi)] -= v
         return
     for axis, uf in ((0, u_theta[1:-1]), (1, u_phi[:, 1:-1])):
         f = np.arange(uf.shape[axis])
@@ -334,9 +429,31 @@ def jacobian_stencils(
     """``A = ∂L/∂p`` on :data:`OFFSETS_5` and ``B = ∂L/∂h`` on :data:`OFFSETS_5` (scheme 1) or
     :data:`OFFSETS_9` (scheme 2), as stencils (see :class:`StencilPattern`).
 
-    ``deps_dh`` is dε/dh for ε = h³/η(γ̇(h)) (includes the shear-thinning term). Built with
-    whole-array slices: the face terms of :func:`residual` differentiated one by one.
+    ``deps_dh`` is dε/dh for ε = h³/η(γ̇(h)) (includes the shear-thinning term). Computed by
+    the compiled :func:`.kernels.jacobian_stencils`, which equals
+    :func:`jacobian_stencils_plain` bit for bit.
     """
+    scheme = _check_scheme(scheme)
+    return kernels.jacobian_stencils(
+        _f64(p), _f64(h), _f64(eps), _f64(deps_dh), _f64(u_theta), _f64(u_phi), float(dt),
+        geom.area, geom.g_theta, geom.g_phi, geom.g_rim, float(geom.g_trim[0]),
+        float(geom.g_trim[1]), scheme)
+
+
+def jacobian_stencils_plain(
+    geom: FaceGeometry,
+    p: np.ndarray,
+    h: np.ndarray,
+    eps: np.ndarray,
+    deps_dh: np.ndarray,
+    u_theta: np.ndarray,
+    u_phi: np.ndarray,
+    dt: float,
+    scheme: int = 2,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`jacobian_stencils` in numpy array statements, built with whole-array slices:
+    the face terms of :func:`residual_plain` differentiated one by one (the definition the
+    kernel follows)."""
     offsets = OFFSETS_9 if scheme == 2 else OFFSETS_5
     slot = {o: k for k, o in enumerate(offsets)}
     C, N, S, E, W = (slot[o] for o in OFFSETS_5)

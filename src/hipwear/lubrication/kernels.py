@@ -1,0 +1,397 @@
+"""Compiled (numba) forms of the per-iteration Reynolds work of :mod:`.reynolds` and :mod:`.ehl`.
+
+Each kernel replaces a plain numpy function that stays in the package as its definition and
+its test reference:
+
+* :func:`residual` — :func:`.reynolds.residual` (Eq. 13 integrated over the cells);
+* :func:`jacobian_stencils` — :func:`.reynolds.jacobian_stencils` (A = ∂L/∂p, B = ∂L/∂h);
+* :func:`film_terms_cross` — ε = h³/η, dε/dh and η of :meth:`.ehl.EHLSolver._eps` for the
+  Cross fluid (:func:`hipwear.rheology.cross` and :func:`~hipwear.rheology.cross_derivative`);
+* :func:`reynolds_rows` — ``where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh))``, the
+  Newton Jacobian-vector product of :meth:`.ehl.EHLSolver.solve` with A and B applied as
+  stencils instead of as CSR matrices (``A @ dp`` sums a row's entries in column order; so
+  does this).
+
+They do the same floating-point operations in the same order as the code they replace, so the
+results are equal bit for bit (``tests/test_kernels.py``; numba does not contract a·b + c into
+fused multiply-adds unless asked to with ``fastmath``). What they save is numpy's temporaries
+and passes: ≈ 20 array operations per residual, ≈ 60 per Jacobian (session 14).
+
+Offsets and faces follow :mod:`.reynolds`: fields are ``[i_θ, j_φ]``; θ-face ``i`` lies between
+cells ``i`` and ``i + 1`` (``u_theta[i + 1]``), φ-face ``j`` between ``j`` and ``j + 1``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["residual", "jacobian_stencils", "reynolds_rows", "film_terms_cross",
+           "cross_film_terms"]
+
+
+@njit(cache=True)
+def _face(h_lo, h_hi, h_lolo, h_hihi, u, has_lolo, has_hihi, scheme):
+    """Film and stencil weights of one interior face (reynolds._upwind_stencil, one face).
+
+    Returns ``(film, pos, w_up, w_uu, w_dn)``; ``pos = u > 0`` (the upwind cell is the lower
+    one). Scheme 1: ``w_up = 1``, the others 0. Scheme 2: minmod-limited second order; an
+    upup cell off the mesh (``has_*`` false) keeps first order.
+    """
+    pos = u > 0
+    if pos:
+        h_up, h_dn, h_uu, valid = h_lo, h_hi, h_lolo, has_lolo
+    else:
+        h_up, h_dn, h_uu, valid = h_hi, h_lo, h_hihi, has_hihi
+    w_up = 1.0
+    w_uu = 0.0
+    w_dn = 0.0
+    if scheme == 2:
+        a = h_up - h_uu
+        b = h_dn - h_up
+        if valid and a * b > 0:
+            if abs(a) <= abs(b):
+                w_up = 1.5
+                w_uu = -0.5
+            else:
+                w_up = 0.5
+                w_dn = 0.5
+        film = w_up * h_up + w_uu * h_uu + w_dn * h_dn
+    else:
+        film = h_up
+    return film, pos, w_up, w_uu, w_dn
+
+
+@njit(cache=True)
+def _face_tables(h, u_theta, u_phi, scheme):
+    """Per interior face of both directions: film, direction and the three weights."""
+    nt, nph = h.shape
+    ft = np.empty((nt - 1, nph))
+    pt = np.empty((nt - 1, nph), dtype=np.bool_)
+    wt = np.empty((3, nt - 1, nph))
+    for i in range(nt - 1):
+        for j in range(nph):
+            lolo = h[i - 1, j] if i >= 1 else h[0, j]
+            hihi = h[i + 2, j] if i + 2 <= nt - 1 else h[nt - 1, j]
+            f, pos, w0, w1, w2 = _face(h[i, j], h[i + 1, j], lolo, hihi, u_theta[i + 1, j],
+                                       i >= 1, i + 2 <= nt - 1, scheme)
+            ft[i, j] = f
+            pt[i, j] = pos
+            wt[0, i, j] = w0
+            wt[1, i, j] = w1
+            wt[2, i, j] = w2
+    fp = np.empty((nt, nph - 1))
+    pp = np.empty((nt, nph - 1), dtype=np.bool_)
+    wp = np.empty((3, nt, nph - 1))
+    for i in range(nt):
+        for j in range(nph - 1):
+            lolo = h[i, j - 1] if j >= 1 else h[i, 0]
+            hihi = h[i, j + 2] if j + 2 <= nph - 1 else h[i, nph - 1]
+            f, pos, w0, w1, w2 = _face(h[i, j], h[i, j + 1], lolo, hihi, u_phi[i, j + 1],
+                                       j >= 1, j + 2 <= nph - 1, scheme)
+            fp[i, j] = f
+            pp[i, j] = pos
+            wp[0, i, j] = w0
+            wp[1, i, j] = w1
+            wp[2, i, j] = w2
+    return ft, pt, wt, fp, pp, wp
+
+
+@njit(cache=True)
+def residual(p, h, eps, u_theta, u_phi, h_old, has_old, dt, area, g_theta, g_phi, g_rim,
+             g_trim0, g_trim1, scheme):
+    """:func:`.reynolds.residual` (m³/s per cell); ``has_old`` false: steady (no squeeze)."""
+    nt, nph = p.shape
+    out = np.zeros((nt, nph))
+    # Poiseuille: the face fluxes, then the cells in the order of the array statements
+    f_t = np.empty((nt - 1, nph))
+    for i in range(nt - 1):
+        for j in range(nph):
+            f_t[i, j] = 0.5 * (eps[i + 1, j] + eps[i, j]) * g_theta[i] * (p[i + 1, j] - p[i, j])
+    f_p = np.empty((nt, nph - 1))
+    for i in range(nt):
+        for j in range(nph - 1):
+            f_p[i, j] = 0.5 * (eps[i, j + 1] + eps[i, j]) * g_phi[i] * (p[i, j + 1] - p[i, j])
+    ft, pt, wt, fp, pp, wp = _face_tables(h, u_theta, u_phi, scheme)
+    for i in range(nt):
+        for j in range(nph):
+            o = 0.0
+            if i < nt - 1:
+                o += f_t[i, j]
+            if i >= 1:
+                o -= f_t[i - 1, j]
+            if j < nph - 1:
+                o += f_p[i, j]
+            if j >= 1:
+                o -= f_p[i, j - 1]
+            if j == 0:
+                o -= eps[i, 0] * g_rim[i] * p[i, 0]
+            if j == nph - 1:
+                o -= eps[i, nph - 1] * g_rim[i] * p[i, nph - 1]
+            if g_trim0 != 0.0 and i == 0:
+                o -= eps[0, j] * g_trim0 * p[0, j]
+            if g_trim1 != 0.0 and i == nt - 1:
+                o -= eps[nt - 1, j] * g_trim1 * p[nt - 1, j]
+            # Couette: −6 Σ_f s_f h_f U_f
+            c = 0.0
+            if i < nt - 1:
+                c += ft[i, j] * u_theta[i + 1, j]
+            if i >= 1:
+                c -= ft[i - 1, j] * u_theta[i, j]
+            if j < nph - 1:
+                c += fp[i, j] * u_phi[i, j + 1]
+            if j >= 1:
+                c -= fp[i, j - 1] * u_phi[i, j]
+            if j == 0:
+                c -= h[i, 0] * u_phi[i, 0]
+            if j == nph - 1:
+                c += h[i, nph - 1] * u_phi[i, nph]
+            if i == 0:
+                c -= h[0, j] * u_theta[0, j]
+            if i == nt - 1:
+                c += h[nt - 1, j] * u_theta[nt, j]
+            o -= 6.0 * c
+            if has_old:
+                o -= 12.0 * area[i, j] * (h[i, j] - h_old[i, j]) / dt
+            out[i, j] = o
+    return out
+
+
+@njit(cache=True)
+def _kind_at(pos, d):
+    """Which of a face's cells (0 up, 1 upup, 2 down) lies at offset ``d`` from the face's
+    lower cell, for ``pos`` (U > 0: up = lower) or not (up = upper); −1 for none."""
+    if pos:
+        if d == 0:
+            return 0
+        if d == -1:
+            return 1
+        if d == 1:
+            return 2
+    else:
+        if d == 1:
+            return 0
+        if d == 2:
+            return 1
+        if d == 0:
+            return 2
+    return -1
+
+
+@njit(cache=True)
+def _couette_b(b, pos, w, u, axis, nt, nph, s_m2, s_m1, s_0, s_p1, s_p2):
+    """Add one direction's interior-face Couette terms to ``b`` (reynolds._couette_b).
+
+    The plain form loops over the cell kinds (up, upup, down), then the offsets d ascending,
+    and adds every face's term to its lower cell, then subtracts it from its upper cell. An
+    entry (offset o, cell r) so receives at most two terms: from the face above r, whose
+    kind K sits at d = o (added at step (K, o, lower)), and from the face below r, whose kind
+    K' sits at d = o + 1 (subtracted at step (K', o + 1, upper)). The first comes first when
+    K ≤ K'. This applies both in that order, one pass over the cells. ``s_*`` are the slots
+    of the offsets −2 … 2 along ``axis`` (−1 where the offset set has none: scheme 1, whose
+    upup and down weights are 0, has no terms there)."""
+    slots = (s_m2, s_m1, s_0, s_p1, s_p2)
+    for i in range(nt):
+        for j in range(nph):
+            idx = i if axis == 0 else j
+            n_along = nt if axis == 0 else nph
+            for o in range(-2, 3):
+                k = slots[o + 2]
+                if k < 0:
+                    continue
+                k_lo = -1
+                v_lo = 0.0
+                if idx < n_along - 1:  # the face above: lower cell r
+                    kind = _kind_at(pos[i, j], o)
+                    if kind >= 0 and w[kind, i, j] != 0.0:
+                        uf = u[i + 1, j] if axis == 0 else u[i, j + 1]
+                        k_lo = kind
+                        v_lo = -6.0 * uf * w[kind, i, j]
+                k_hi = -1
+                v_hi = 0.0
+                if idx >= 1:  # the face below: upper cell r
+                    fi = i - 1 if axis == 0 else i
+                    fj = j if axis == 0 else j - 1
+                    kind = _kind_at(pos[fi, fj], o + 1)
+                    if kind >= 0 and w[kind, fi, fj] != 0.0:
+                        k_hi = kind
+                        v_hi = -6.0 * u[i, j] * w[kind, fi, fj]
+                if k_lo >= 0 and (k_hi < 0 or k_lo <= k_hi):
+                    b[k, i, j] += v_lo
+                    if k_hi >= 0:
+                        b[k, i, j] -= v_hi
+                elif k_hi >= 0:
+                    b[k, i, j] -= v_hi
+                    if k_lo >= 0:
+                        b[k, i, j] += v_lo
+
+
+@njit(cache=True)
+def jacobian_stencils(p, h, eps, deps, u_theta, u_phi, dt, area, g_theta, g_phi, g_rim,
+                      g_trim0, g_trim1, scheme):
+    """:func:`.reynolds.jacobian_stencils`: A on OFFSETS_5, B on OFFSETS_5 (scheme 1) or
+    OFFSETS_9 (scheme 2), slots in the order of those tuples."""
+    nt, nph = p.shape
+    C, N, S, E, W = 0, 1, 2, 3, 4
+    a = np.zeros((5, nt, nph))
+    nb = 9 if scheme == 2 else 5
+    b = np.zeros((nb, nt, nph))
+    for i in range(nt):
+        for j in range(nph):
+            # --- A: the order of the array statements of the plain form
+            if i < nt - 1:
+                c = 0.5 * (eps[i + 1, j] + eps[i, j]) * g_theta[i]
+                a[N, i, j] += c
+                a[C, i, j] -= c
+            if i >= 1:
+                c = 0.5 * (eps[i, j] + eps[i - 1, j]) * g_theta[i - 1]
+                a[S, i, j] += c
+                a[C, i, j] -= c
+            if j < nph - 1:
+                c = 0.5 * (eps[i, j + 1] + eps[i, j]) * g_phi[i]
+                a[E, i, j] += c
+                a[C, i, j] -= c
+            if j >= 1:
+                c = 0.5 * (eps[i, j] + eps[i, j - 1]) * g_phi[i]
+                a[W, i, j] += c
+                a[C, i, j] -= c
+            if j == 0:
+                a[C, i, j] -= eps[i, 0] * g_rim[i]
+            if j == nph - 1:
+                a[C, i, j] -= eps[i, nph - 1] * g_rim[i]
+            if i == 0:
+                a[C, i, j] -= eps[0, j] * g_trim0
+            if i == nt - 1:
+                a[C, i, j] -= eps[nt - 1, j] * g_trim1
+            # --- B, Poiseuille part
+            if i < nt - 1:
+                dpt = (p[i + 1, j] - p[i, j]) * 0.5 * g_theta[i]
+                b[C, i, j] += dpt * deps[i, j]
+                b[N, i, j] += dpt * deps[i + 1, j]
+            if i >= 1:
+                dpt = (p[i, j] - p[i - 1, j]) * 0.5 * g_theta[i - 1]
+                b[S, i, j] -= dpt * deps[i - 1, j]
+                b[C, i, j] -= dpt * deps[i, j]
+            if j < nph - 1:
+                dpp = (p[i, j + 1] - p[i, j]) * 0.5 * g_phi[i]
+                b[C, i, j] += dpp * deps[i, j]
+                b[E, i, j] += dpp * deps[i, j + 1]
+            if j >= 1:
+                dpp = (p[i, j] - p[i, j - 1]) * 0.5 * g_phi[i]
+                b[W, i, j] -= dpp * deps[i, j - 1]
+                b[C, i, j] -= dpp * deps[i, j]
+            if j == 0:
+                b[C, i, j] -= g_rim[i] * deps[i, 0] * p[i, 0]
+            if j == nph - 1:
+                b[C, i, j] -= g_rim[i] * deps[i, nph - 1] * p[i, nph - 1]
+            if i == 0:
+                b[C, i, j] -= g_trim0 * deps[0, j] * p[0, j]
+            if i == nt - 1:
+                b[C, i, j] -= g_trim1 * deps[nt - 1, j] * p[nt - 1, j]
+    # --- B, Couette part (interior faces, then the rim faces), squeeze
+    _, pt, wt, _, pp, wp = _face_tables(h, u_theta, u_phi, scheme)
+    if scheme == 2:
+        # OFFSETS_9 = C, N, S, E, W, (2, 0), (−2, 0), (0, 2), (0, −2)
+        _couette_b(b, pt, wt, u_theta, 0, nt, nph, 6, S, C, N, 5)
+        _couette_b(b, pp, wp, u_phi, 1, nt, nph, 8, W, C, E, 7)
+    else:
+        _couette_b(b, pt, wt, u_theta, 0, nt, nph, -1, S, C, N, -1)
+        _couette_b(b, pp, wp, u_phi, 1, nt, nph, -1, W, C, E, -1)
+    steady = not np.isfinite(dt)
+    for i in range(nt):
+        for j in range(nph):
+            if j == 0:
+                b[C, i, j] += 6.0 * u_phi[i, 0]
+            if j == nph - 1:
+                b[C, i, j] -= 6.0 * u_phi[i, nph]
+            if i == 0:
+                b[C, i, j] += 6.0 * u_theta[0, j]
+            if i == nt - 1:
+                b[C, i, j] -= 6.0 * u_theta[nt, j]
+            if not steady:
+                b[C, i, j] -= 12.0 * area[i, j] / dt
+    return a, b
+
+
+@njit(cache=True)
+def reynolds_rows(a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h, rey, cav, out):
+    """``out[i] = −s_L (A dp + B dh)`` on the Reynolds rows, ``dp`` on the cavitated ones and
+    ``s_h dh`` on the contact rows (all flat, length nθ·nφ); A and B as stencils whose
+    offsets ``(di, dj)`` are listed in column order (ascending di, then dj), as the CSR
+    product sums them."""
+    nt, nph = dp.shape
+    for i in range(nt):
+        for j in range(nph):
+            r = i * nph + j
+            if rey[r]:
+                sa = 0.0
+                for k in range(a_di.size):
+                    ii = i + a_di[k]
+                    jj = j + a_dj[k]
+                    if 0 <= ii < nt and 0 <= jj < nph:
+                        sa += a_st[k, i, j] * dp[ii, jj]
+                sb = 0.0
+                for k in range(b_di.size):
+                    ii = i + b_di[k]
+                    jj = j + b_dj[k]
+                    if 0 <= ii < nt and 0 <= jj < nph:
+                        sb += b_st[k, i, j] * dh[ii, jj]
+                out[r] = -s_l[r] * (sa + sb)
+            elif cav[r]:
+                out[r] = dp[i, j]
+            else:
+                out[r] = s_h * dh[i, j]
+
+
+@njit(cache=True)
+def film_terms_cross(h, speed, h_floor, eta_zero, eta_inf, alpha, beta):
+    """ε = h³/η, dε/dh and η for a Cross fluid with γ̇ = |v|/h (Eq. 14–15), the film floored
+    at ``h_floor``: :meth:`.ehl.EHLSolver._eps` with :func:`hipwear.rheology.cross` and
+    :func:`hipwear.rheology.cross_derivative`, in the same operations (bit for bit).
+
+    Returns ``(eps, deps, eta)``. Where ``speed = 0`` the shear-thinning term of dε/dh is 0
+    (dη/dγ̇ is unbounded at γ̇ = 0 for β < 1, and |v| = 0 multiplies it).
+    """
+    nt, nph = h.shape
+    eps = np.empty((nt, nph))
+    deps = np.empty((nt, nph))
+    eta = np.empty((nt, nph))
+    d_eta = eta_zero - eta_inf
+    coef = -d_eta * alpha * beta
+    if beta < 1:
+        lim = -np.inf if d_eta * alpha > 0 else (np.inf if d_eta * alpha < 0 else 0.0)
+    elif beta == 1:
+        lim = -d_eta * alpha
+    else:
+        lim = 0.0
+    for i in range(nt):
+        for j in range(nph):
+            hs = max(h[i, j], h_floor)
+            v = speed[i, j]
+            rate = v / hs
+            e = eta_inf + d_eta / (1.0 + alpha * rate ** beta)
+            de = 0.0
+            if v > 0:
+                if rate == 0:
+                    de = lim
+                else:
+                    den = 1.0 + alpha * rate ** beta
+                    de = coef * rate ** (beta - 1.0) / (den * den)
+            eta[i, j] = e
+            eps[i, j] = hs ** 3.0 / e
+            deps[i, j] = 3.0 * (hs * hs) / e + hs * v * de / (e * e)
+    return eps, deps, eta
+
+
+def cross_film_terms(fluid):
+    """``film_terms(h, speed, h_floor)`` for :class:`~.ehl.EHLSolver` and a
+    :class:`hipwear.rheology.Cross` fluid: :func:`film_terms_cross` with its parameters."""
+    params = (float(fluid.eta_zero), float(fluid.eta_inf), float(fluid.alpha),
+              float(fluid.beta))
+
+    def film_terms(h, speed, h_floor):
+        return film_terms_cross(np.ascontiguousarray(h, dtype=np.float64),
+                                np.ascontiguousarray(speed, dtype=np.float64), float(h_floor),
+                                *params)
+
+    return film_terms

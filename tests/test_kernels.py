@@ -1,0 +1,145 @@
+"""The compiled kernels (hipwear.lubrication.kernels) equal the numpy code they replace, bit
+for bit: the Reynolds residual and Jacobian stencils, the Newton product's Reynolds rows, and
+the Cross film terms; and a whole transient cycle solved with them equals one solved with the
+plain forms."""
+
+import numpy as np
+import pytest
+
+from hipwear import rheology
+from hipwear.config import override_scenario, preset
+from hipwear.grid import cup_grid, patch_grid
+from hipwear.lubrication import ehl, kernels, reynolds
+from hipwear.lubrication.cycle import run_periodic_cycle
+from hipwear.model import build_model, cycle_settings
+
+GRIDS = {
+    "cup 13x10": lambda: cup_grid(13, 10, 0.018),
+    "cup 6x17": lambda: cup_grid(6, 17, 0.018),
+    # θ-boundaries off the poles: the g_trim faces of the rim carry pressure
+    "patch 9x8": lambda: patch_grid(9, 8, 0.5, (1.2, 1.9), (1.0, 2.2)),
+}
+
+
+def _fields(grid, seed, zero_faces=True):
+    rng = np.random.default_rng(seed)
+    p = rng.random(grid.shape) * 1e6
+    p[rng.random(grid.shape) < 0.3] = 0.0  # cavitated cells
+    h = 1e-8 * (1 + 5 * rng.random(grid.shape))
+    ut, up = reynolds.velocity_fluxes(grid, np.array((0.3, 1.2, -0.7)))
+    if zero_faces:
+        ut = ut.copy()
+        ut[2, :3] = 0.0  # U = 0 exactly: the upwind choice falls to the upper cell
+    eps = h**3 / 2e-3
+    deps = 3 * h**2 / 2e-3 * (1 + rng.random(grid.shape))
+    return p, h, eps, deps, ut, up, h * (1 + 0.01 * rng.standard_normal(grid.shape))
+
+
+@pytest.mark.parametrize("scheme", [1, 2])
+@pytest.mark.parametrize("dt", [1e-2, np.inf])
+@pytest.mark.parametrize("name", list(GRIDS))
+def test_residual_and_jacobian_kernels_equal_the_plain_forms(name, dt, scheme):
+    grid = GRIDS[name]()
+    geom = reynolds.face_geometry(grid)
+    for seed in range(3):
+        p, h, eps, deps, ut, up, h_old = _fields(grid, seed)
+        for old in (h_old, None):
+            plain = reynolds.residual_plain(geom, p, h, eps, ut, up, old, dt, scheme)
+            fast = reynolds.residual(geom, p, h, eps, ut, up, old, dt, scheme)
+            assert np.abs(plain).max() > 0
+            np.testing.assert_array_equal(fast, plain)
+        a0, b0 = reynolds.jacobian_stencils_plain(geom, p, h, eps, deps, ut, up, dt, scheme)
+        a1, b1 = reynolds.jacobian_stencils(geom, p, h, eps, deps, ut, up, dt, scheme)
+        assert b1.shape == b0.shape == ((9 if scheme == 2 else 5), *grid.shape)
+        np.testing.assert_array_equal(a1, a0)
+        np.testing.assert_array_equal(b1, b0)
+    if scheme == 2:
+        # the second-order weights reach the (±2) slots of B
+        assert np.abs(b1[5:]).max() > 0
+
+
+def test_residual_rejects_an_unknown_scheme():
+    grid = cup_grid(6, 6, 0.018)
+    geom = reynolds.face_geometry(grid)
+    p, h, eps, deps, ut, up, _ = _fields(grid, 0)
+    with pytest.raises(ValueError, match=r"couette_scheme = 3.*allowed: 1 or 2"):
+        reynolds.residual(geom, p, h, eps, ut, up, None, np.inf, 3)
+    with pytest.raises(ValueError, match=r"couette_scheme = 0.*allowed: 1 or 2"):
+        reynolds.jacobian_stencils(geom, p, h, eps, deps, ut, up, np.inf, 0)
+
+
+@pytest.mark.parametrize("scheme", [1, 2])
+def test_reynolds_rows_equal_the_csr_product(scheme):
+    """_Jacobian.rows = where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh)) with A, B the
+    CSR matrices of the stencils, bit for bit (the kernel sums a row in column order)."""
+    grid = cup_grid(11, 9, 0.018)
+    geom = reynolds.face_geometry(grid)
+    rng = np.random.default_rng(5)
+    p, h, eps, deps, ut, up, _ = _fields(grid, 1)
+    a_st, b_st = reynolds.jacobian_stencils(geom, p, h, eps, deps, ut, up, 1e-2, scheme)
+    offs_b = reynolds.OFFSETS_9 if scheme == 2 else reynolds.OFFSETS_5
+    jac = ehl._Jacobian(a_st, b_st, offs_b)
+    n = grid.n_theta * grid.n_phi
+    branch = rng.integers(0, 3, n)
+    rey, cav = branch == 0, branch == 1
+    s_l = rng.random(n) * 1e3
+    dp = rng.standard_normal(grid.shape)
+    dh = rng.standard_normal(grid.shape)
+    out = np.empty(n)
+    jac.rows(dp, dh, s_l, 0.37, rey, cav, out)
+    ref = np.where(rey, -s_l * (jac.a @ dp.ravel() + jac.b @ dh.ravel()),
+                   np.where(cav, dp.ravel(), 0.37 * dh.ravel()))
+    np.testing.assert_array_equal(out, ref)
+
+
+def test_cross_film_terms_equal_the_solver_numpy_path():
+    fluid = rheology.PAPER_CROSS
+    rng = np.random.default_rng(2)
+    h = 10 ** rng.uniform(-9.5, -5, (23, 17))
+    h[0, :4] = 1e-14  # below the floor
+    speed = rng.uniform(0, 0.05, h.shape)
+    speed[3, :5] = 0.0  # at rest: no shear-thinning term
+    grid = cup_grid(*h.shape, 0.018)
+    solver = ehl.EHLSolver(grid, lambda p: 0 * p, np.zeros((2 * h.shape[0] - 1,
+                                                             2 * h.shape[1] - 1)),
+                           fluid.viscosity, fluid.derivative)
+    plain = solver._eps(h, speed)
+    fast = kernels.cross_film_terms(fluid)(h, speed, 1e-3 * solver.settings.boundary_film)
+    for x, y in zip(plain, fast):
+        assert np.all(np.isfinite(y))
+        np.testing.assert_array_equal(y, x)
+
+
+@pytest.mark.parametrize("scheme", [1, 2])
+def test_a_cycle_with_the_kernels_equals_one_with_the_plain_forms(monkeypatch, scheme):
+    """A cold and a warm-started ProSim cycle (paper physics, 16², 12 steps): pressures,
+    films, eccentricities and Krylov counts equal bit for bit with and without the kernels."""
+    sc = override_scenario(preset("paper"), {
+        "numerics.n_theta": 16, "numerics.n_phi": 16, "numerics.steps_per_cycle": 12,
+        "numerics.couette_scheme": scheme})
+
+    def run():
+        m = build_model(sc)
+        s, cs = m.samples, cycle_settings(sc)
+        c1 = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static(), m.cold,
+                                settings=cs)
+        c2 = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static() + 1e-9,
+                                m.cold, previous=c1, settings=cs)
+        return m, c1, c2
+
+    m, *fast = run()
+    assert m.solver.film_terms is not None  # the paper's fluid is a Cross fluid
+
+    def rows_csr(self, dp, dh, s_l, s_h, rey, cav, out):
+        out[:] = np.where(rey, -s_l * (self.a @ dp.ravel() + self.b @ dh.ravel()),
+                          np.where(cav, dp.ravel(), s_h * dh.ravel()))
+
+    monkeypatch.setattr(reynolds, "residual", reynolds.residual_plain)
+    monkeypatch.setattr(reynolds, "jacobian_stencils", reynolds.jacobian_stencils_plain)
+    monkeypatch.setattr(ehl._Jacobian, "rows", rows_csr)
+    monkeypatch.setattr(kernels, "cross_film_terms", lambda fluid: None)
+    m, *plain = run()
+    assert m.solver.film_terms is None
+    for a, b in zip(fast, plain):
+        for field in ("p", "h", "e", "matvecs", "iterations"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
