@@ -54,8 +54,12 @@ def test_residual_and_jacobian_kernels_equal_the_plain_forms(name, dt, scheme):
         np.testing.assert_array_equal(a1, a0)
         np.testing.assert_array_equal(b1, b0)
     if scheme == 2:
-        # the second-order weights reach the (±2) slots of B
+        # the second-order weights reach the (±2) slots of B, and the fields take the
+        # limiter's three branches (1.5 / 0.5 / 1.0 on the upwind cell) on both face families
         assert np.abs(b1[5:]).max() > 0
+        for axis, u in ((0, ut[1:-1]), (1, up[:, 1:-1])):
+            w_up = reynolds._upwind_stencil(h, u, axis, 2)[0][1]
+            assert {1.5, 0.5, 1.0} <= set(np.unique(w_up))
 
 
 def test_residual_rejects_an_unknown_scheme():

@@ -67,33 +67,24 @@ def test_jacobians_match_finite_differences(scheme):
     assert np.abs((L1 - L0).ravel() - lin).max() < 1e-5 * np.abs(lin).max()
 
 
-@pytest.mark.parametrize("scheme", [1, 2])
-def test_fast_paths_equal_the_general_upwind_stencil(scheme):
-    """The face film and Couette B terms by slices (reynolds._face_film and _couette_b) are
-    the general upwind-stencil code's values, bit for bit, for both schemes, including faces
-    with U = 0 (mixed signs: the velocity field of a rotation changes sign on the cup), the
-    faces next to the rim (scheme 2 falls back to first order there) and every branch of the
-    minmod limiter."""
+def test_first_order_fast_paths_equal_the_general_upwind_stencil():
+    """The scheme-1 face film and Couette B terms by slices (reynolds._face_film and
+    _couette_b) are the general upwind-stencil code's values, bit for bit, including faces
+    with U = 0 (mixed signs: the velocity field of a rotation changes sign on the cup)."""
     g, geo, rng, p, h, ut, up = _setup(omega=(0.0, 1.2, 0.7))
     ut = ut.copy()
     ut[3, :4] = 0.0
     for axis, u in ((0, ut[1:-1]), (1, up[:, 1:-1])):
-        stencil = reynolds._upwind_stencil(h, u, axis, scheme)
         take = reynolds._take(h, axis)
-        general = sum(w * take(i) for i, w in stencil)
-        fast = reynolds._face_film(h, u, axis, scheme)
+        general = sum(w * take(i) for i, w in reynolds._upwind_stencil(h, u, axis, 1))
+        fast = reynolds._face_film(h, u, axis, 1)
         assert (u > 0).any() and (u < 0).any()
-        if scheme == 2:
-            w_up = stencil[0][1]
-            # the limiter's three branches (1.5 / 0.5 / 1.0 on the upwind cell) all occur
-            assert {1.5, 0.5, 1.0} <= set(np.unique(w_up))
         np.testing.assert_array_equal(fast, general)
-    offsets = reynolds.OFFSETS_9 if scheme == 2 else reynolds.OFFSETS_5
-    slot = {o: k for k, o in enumerate(offsets)}
-    b_fast = np.zeros((len(offsets), *g.shape))
-    b_general = np.zeros((len(offsets), *g.shape))
-    reynolds._couette_b(b_fast, slot, h, ut, up, scheme)
-    reynolds._couette_b(b_general, slot, h, ut, up, scheme, general=True)
+    slot = {o: k for k, o in enumerate(reynolds.OFFSETS_5)}
+    b_fast = np.zeros((5, *g.shape))
+    b_general = np.zeros((5, *g.shape))
+    reynolds._couette_b(b_fast, slot, h, ut, up, 1)
+    reynolds._couette_b(b_general, slot, h, ut, up, 1, general=True)
     assert np.abs(b_fast).max() > 0
     np.testing.assert_array_equal(b_fast, b_general)
 

@@ -27,6 +27,7 @@ __all__ = [
     "newtonian_derivative",
     "cross",
     "cross_derivative",
+    "cross_derivative_at_rest",
     "Newtonian",
     "Cross",
     "PAPER_CROSS",
@@ -92,14 +93,20 @@ def cross_derivative(
         pw = np.power(g, beta)
         out = -d_eta * alpha * beta * np.power(g, beta - 1.0) / (1.0 + alpha * pw) ** 2
     if np.any(g == 0):
-        if beta < 1:
-            lim = -math.inf if d_eta * alpha > 0 else (math.inf if d_eta * alpha < 0 else 0.0)
-        elif beta == 1:
-            lim = -d_eta * alpha
-        else:
-            lim = 0.0
-        out = np.where(g == 0, lim, out)
+        out = np.where(g == 0, cross_derivative_at_rest(eta_zero, eta_inf, alpha, beta), out)
     return out
+
+
+def cross_derivative_at_rest(eta_zero: float, eta_inf: float, alpha: float,
+                             beta: float) -> float:
+    """``dη/dγ̇`` of the Cross model at ``γ̇ = 0`` (the one-sided limit, Pa·s²): ``−∞`` for
+    ``β < 1``, ``−(η₀ − η∞) α`` for ``β = 1``, 0 for ``β > 1`` (0 when ``(η₀ − η∞) α = 0``)."""
+    d_eta = eta_zero - eta_inf
+    if beta < 1:
+        return -math.inf if d_eta * alpha > 0 else (math.inf if d_eta * alpha < 0 else 0.0)
+    if beta == 1:
+        return -d_eta * alpha
+    return 0.0
 
 
 @dataclass(frozen=True, init=False)

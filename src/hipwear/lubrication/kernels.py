@@ -26,6 +26,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..rheology import cross_derivative_at_rest
+
 __all__ = ["residual", "jacobian_stencils", "reynolds_rows", "film_terms_cross",
            "cross_film_terms"]
 
@@ -344,13 +346,15 @@ def reynolds_rows(a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h, rey, cav
 
 
 @njit(cache=True)
-def film_terms_cross(h, speed, h_floor, eta_zero, eta_inf, alpha, beta):
+def film_terms_cross(h, speed, h_floor, eta_zero, eta_inf, alpha, beta, d_rest):
     """ε = h³/η, dε/dh and η for a Cross fluid with γ̇ = |v|/h (Eq. 14–15), the film floored
     at ``h_floor``: :meth:`.ehl.EHLSolver._eps` with :func:`hipwear.rheology.cross` and
     :func:`hipwear.rheology.cross_derivative`, in the same operations (bit for bit).
 
     Returns ``(eps, deps, eta)``. Where ``speed = 0`` the shear-thinning term of dε/dh is 0
-    (dη/dγ̇ is unbounded at γ̇ = 0 for β < 1, and |v| = 0 multiplies it).
+    (dη/dγ̇ is unbounded at γ̇ = 0 for β < 1, and |v| = 0 multiplies it); where a moving
+    cell's γ̇ underflows to 0, dη/dγ̇ is ``d_rest``
+    (:func:`hipwear.rheology.cross_derivative_at_rest`).
     """
     nt, nph = h.shape
     eps = np.empty((nt, nph))
@@ -358,12 +362,6 @@ def film_terms_cross(h, speed, h_floor, eta_zero, eta_inf, alpha, beta):
     eta = np.empty((nt, nph))
     d_eta = eta_zero - eta_inf
     coef = -d_eta * alpha * beta
-    if beta < 1:
-        lim = -np.inf if d_eta * alpha > 0 else (np.inf if d_eta * alpha < 0 else 0.0)
-    elif beta == 1:
-        lim = -d_eta * alpha
-    else:
-        lim = 0.0
     for i in range(nt):
         for j in range(nph):
             hs = max(h[i, j], h_floor)
@@ -373,7 +371,7 @@ def film_terms_cross(h, speed, h_floor, eta_zero, eta_inf, alpha, beta):
             de = 0.0
             if v > 0:
                 if rate == 0:
-                    de = lim
+                    de = d_rest
                 else:
                     den = 1.0 + alpha * rate ** beta
                     de = coef * rate ** (beta - 1.0) / (den * den)
@@ -388,6 +386,7 @@ def cross_film_terms(fluid):
     :class:`hipwear.rheology.Cross` fluid: :func:`film_terms_cross` with its parameters."""
     params = (float(fluid.eta_zero), float(fluid.eta_inf), float(fluid.alpha),
               float(fluid.beta))
+    params += (float(cross_derivative_at_rest(*params)),)
 
     def film_terms(h, speed, h_floor):
         return film_terms_cross(np.ascontiguousarray(h, dtype=np.float64),

@@ -99,8 +99,8 @@ def _upwind_stencil(h: np.ndarray, u: np.ndarray, axis: int, scheme: int):
     inlet of the contact). Next to the rim it falls back to first order.
     Returns ``[(i_up, w_up), (i_upup, w_upup), (i_down, w_down)]``, each of the faces' shape.
 
-    This is the plain (index-array) form; the solver uses :func:`_upwind_weights`, the same
-    weights by array slices (the tests compare the two bit for bit).
+    The plain (index-array) form, the definition :func:`.kernels.residual` and
+    :func:`.kernels.jacobian_stencils` follow.
     """
     n_along = h.shape[axis]
     f = np.arange(n_along - 1)
@@ -116,51 +116,17 @@ def _upwind_stencil(h: np.ndarray, u: np.ndarray, axis: int, scheme: int):
     w_dn = np.zeros(u.shape)
     if scheme == 2:
         take = _take(h, axis)
-        w_up, w_uu, w_dn = _limiter_weights(take(i_up), take(i_uu), take(i_dn), valid)
+        a = take(i_up) - take(i_uu)
+        b = take(i_dn) - take(i_up)
+        lim = valid & (a * b > 0)
+        first = lim & (np.abs(a) <= np.abs(b))  # h_f = 1.5 h_up − 0.5 h_upup
+        second = lim & ~first  # h_f = 0.5 h_up + 0.5 h_down
+        w_up = np.where(first, 1.5, np.where(second, 0.5, 1.0))
+        w_uu = np.where(first, -0.5, 0.0)
+        w_dn = np.where(second, 0.5, 0.0)
     elif scheme != 1:
         raise ValueError(f"reynolds: couette_scheme = {scheme!r}; allowed: 1 or 2")
     return [(i_up, w_up), (i_uu, w_uu), (i_dn, w_dn)]
-
-
-def _limiter_weights(h_up, h_uu, h_dn, valid):
-    """Weights of (h_up, h_upup, h_down) in the minmod-limited face film (scheme 2)."""
-    a = h_up - h_uu
-    b = h_dn - h_up
-    lim = valid & (a * b > 0)
-    first = lim & (np.abs(a) <= np.abs(b))  # h_f = 1.5 h_up − 0.5 h_upup
-    second = lim & ~first  # h_f = 0.5 h_up + 0.5 h_down
-    w_up = np.where(first, 1.5, np.where(second, 0.5, 1.0))
-    w_uu = np.where(first, -0.5, 0.0)
-    w_dn = np.where(second, 0.5, 0.0)
-    return w_up, w_uu, w_dn
-
-
-def _upwind_weights(h: np.ndarray, u: np.ndarray, axis: int):
-    """The scheme-2 stencil of :func:`_upwind_stencil` by array slices, without index arrays.
-
-    Returns ``pos = u > 0`` and the films and weights of the three cells of every interior
-    face: ``(h_up, w_up), (h_upup, w_upup), (h_down, w_down)``. For ``pos`` the upwind cell
-    is the face's lower neighbour f (upup f − 1, down f + 1), else the upper one f + 1 (upup
-    f + 2, down f). An upup cell off the mesh (the faces next to the rim) has weight 0 and the
-    film of the nearest cell, as the clipped index of the plain form gives.
-    """
-    hm = h if axis == 0 else h.T
-    lo, hi = hm[:-1], hm[1:]
-    lolo = np.concatenate([hm[:1], hm[:-2]])  # cell f − 1 (row 0: cell 0, weight 0)
-    hihi = np.concatenate([hm[2:], hm[-1:]])  # cell f + 2 (last row: cell n − 1, weight 0)
-    um = u if axis == 0 else u.T
-    pos = um > 0
-    n_f = hm.shape[0] - 1
-    f = np.arange(n_f)[:, None]
-    valid = np.where(pos, f >= 1, f <= n_f - 2)
-    h_up = np.where(pos, lo, hi)
-    h_uu = np.where(pos, lolo, hihi)
-    h_dn = np.where(pos, hi, lo)
-    w_up, w_uu, w_dn = _limiter_weights(h_up, h_uu, h_dn, valid)
-    out = [(h_up, w_up), (h_uu, w_uu), (h_dn, w_dn)]
-    if axis == 1:
-        return pos.T, [(x.T, w.T) for x, w in out]
-    return pos, out
 
 
 def _take(a: np.ndarray, axis: int):
@@ -177,12 +143,8 @@ def _face_film(h: np.ndarray, u: np.ndarray, axis: int, scheme: int) -> np.ndarr
         # (1 · h_up + 0 · h_upup + 0 · h_down), without its index arrays
         lo, hi = (h[:-1], h[1:]) if axis == 0 else (h[:, :-1], h[:, 1:])
         return np.where(u > 0, lo, hi)
-    if scheme != 2:
-        raise ValueError(f"reynolds: couette_scheme = {scheme!r}; allowed: 1 or 2")
-    # the plain form is sum(w * take(i) for i, w in _upwind_stencil(h, u, axis, 2)); the
-    # same sum by slices, in the same order (bit for bit, tested)
-    _, ((h_up, w_up), (h_uu, w_uu), (h_dn, w_dn)) = _upwind_weights(h, u, axis)
-    return w_up * h_up + w_uu * h_uu + w_dn * h_dn
+    take = _take(h, axis)
+    return sum(w * take(i) for i, w in _upwind_stencil(h, u, axis, scheme))
 
 
 def _conductances(geom: FaceGeometry, eps: np.ndarray):
@@ -350,10 +312,9 @@ def _couette_b(b: np.ndarray, slot: dict, h: np.ndarray, u_theta: np.ndarray,
     """Add the interior faces' Couette terms of ``B = ∂L/∂h`` to the stencil ``b``.
 
     Each face's −6 U_f times the weights of its upwind cells (:func:`_upwind_stencil`). For
-    both schemes the terms are added by slices (for the first-order one the upwind cell is the
-    face's lower (U_f > 0) or upper neighbour), in the same order and with the same values as
-    the general loop (``general=True`` forces the loop; the tests compare the two bit for
-    bit).
+    the first-order scheme the upwind cell is the face's lower (U_f > 0) or upper neighbour,
+    and the terms are added by slices, in the same order and with the same values as the
+    general loop (``general=True`` forces the loop; the tests compare the two).
     """
     C = slot[(0, 0)]
     if scheme == 1 and not general:
@@ -372,29 +333,6 @@ def _couette_b(b: np.ndarray, slot: dict, h: np.ndarray, u_theta: np.ndarray,
                 b[slot[(0, -1)], :, 1:] -= v_lo
                 b[slot[(0, 1)], :, :-1] += v_hi
                 b[C, :, 1:] -= v_hi
-        return
-    if scheme == 2 and not general:
-        # the loop below by slices: the same additions in the same order (cell kind, then
-        # offset d ascending, lower row then upper), with the cells' offsets from the face's
-        # lower cell known from the flow direction instead of found by comparing index arrays
-        for axis, uf in ((0, u_theta[1:-1]), (1, u_phi[:, 1:-1])):
-            lo = (slice(None), slice(0, -1)) if axis == 1 else (slice(0, -1), slice(None))
-            hi = (slice(None), slice(1, None)) if axis == 1 else (slice(1, None), slice(None))
-            pos, cells = _upwind_weights(h, uf, axis)
-            neg = ~pos
-            # d for U > 0 and for U ≤ 0: up (0, 1), upup (−1, 2), down (1, 0)
-            for (_, w), (d_pos, d_neg) in zip(cells, ((0, 1), (-1, 2), (1, 0))):
-                val = -6.0 * uf * w
-                nz = w != 0
-                for dd, sel in sorted(((d_pos, pos & nz), (d_neg, neg & nz)),
-                                      key=lambda t: t[0]):
-                    if not sel.any():
-                        continue
-                    v = np.where(sel, val, 0.0)
-                    o_lo = (dd, 0) if axis == 0 else (0, dd)
-                    o_hi = (dd - 1, 0) if axis == 0 else (0, dd - 1)
-                    b[(slot[o_lo], *lo)] += v
-                    b[(slot[o_hi], *hi)] -= v
         return
     for axis, uf in ((0, u_theta[1:-1]), (1, u_phi[:, 1:-1])):
         f = np.arange(uf.shape[axis])
