@@ -1,14 +1,18 @@
 """Cost of the coupled EHL step and of a ProSim cycle, in DC-FFT work units (DESIGN §7).
 
     python benchmarks/bench_ehl.py [--sizes 64,128] [--steps 100] [--couette-scheme 1|2]
-                                   [--json FILE]
+                                   [--start coarse|scratch] [--json FILE]
 
 For each mesh size: the work unit (one DC-FFT deformation evaluation, measured here, in this
 run), a cold steady solve at the first load peak, a warm-started step (the same instant after a
 1 nm change of the surfaces, as after a wear update), and a periodic ProSim cycle of the paper's
 joint (layered cup, Cross fluid) from a cold start and again warm-started from itself after a
-1 nm surface change. Times are printed in seconds and in work units; targets: a warm-started
-step ≤ 50 WU on average, a cycle at 256² ≤ 5× one at 128².
+1 nm surface change. The cold cycle starts as ``hipwear cycle`` and a wear run's first update
+start it (``--start coarse``, the default: ``simulation.first_cycle``, from the periodic cycle
+of the halved mesh on meshes of 96² and more, the coarse cycles' time included) or from
+scratch on its own mesh (``--start scratch``: a cold steady solve and the start-up march, the
+only start before session 15). Times are printed in seconds and in work units; targets: a
+warm-started step ≤ 50 WU on average, a cycle at 256² ≤ 5× one at 128².
 """
 
 from __future__ import annotations
@@ -28,9 +32,10 @@ from hipwear.lubrication.cycle import run_periodic_cycle  # noqa: E402
 from hipwear.lubrication.ehl import StepInput  # noqa: E402
 from hipwear.model import build_model, cycle_settings  # noqa: E402
 from hipwear.results import load_peaks  # noqa: E402
+from hipwear.simulation import COARSE_START, first_cycle  # noqa: E402
 
 
-def bench(n: int, steps: int, scheme: int | None = None) -> dict:
+def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse") -> dict:
     over = {"numerics.n_theta": n, "numerics.n_phi": n, "numerics.steps_per_cycle": steps}
     if scheme is not None:
         over["numerics.couette_scheme"] = scheme
@@ -49,8 +54,7 @@ def bench(n: int, steps: int, scheme: int | None = None) -> dict:
     t_warm = time.perf_counter() - t0
     cs = cycle_settings(sc)
     t0 = time.perf_counter()
-    cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static(), m.cold,
-                             settings=cs)
+    cyc = first_cycle(m, settings=cs, coarsest=0 if start == "scratch" else COARSE_START)
     t_cycle = time.perf_counter() - t0
     t0 = time.perf_counter()
     cyc2 = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static() + 1e-9, m.cold,
@@ -61,10 +65,13 @@ def bench(n: int, steps: int, scheme: int | None = None) -> dict:
         "n": n, "steps": steps, "couette_scheme": sc.numerics.couette_scheme, "work_unit_s": wu,
         "cold_step_s": t_cold, "cold_step_wu": t_cold / wu, "cold_newton": cold.iterations,
         "warm_step_s": t_warm, "warm_step_wu": t_warm / wu, "warm_newton": warm.iterations,
-        "cycle_cold_s": t_cycle, "cycle_cold_cycles": cyc.cycles,
+        "cycle_cold_s": t_cycle, "cycle_cold_cycles": cyc.cycles, "cycle_cold_start": start,
         "cycle_warm_s": t_cycle2, "cycle_warm_cycles": cyc2.cycles,
         "warm_cycle_mean_step_s": per_step, "warm_cycle_mean_step_wu": per_step / wu,
         "warm_cycle_matvecs_per_step": float(np.mean(cyc2.matvecs)),
+        "warm_cycle_newton_per_step": float(np.mean(cyc2.iterations)),
+        "warm_cycle_gmres_per_newton": float(np.sum(cyc2.linear_iterations)
+                                             / max(np.sum(cyc2.iterations), 1)),
         "h_min_min_nm": float(cyc.h_min.min() * 1e9),
     }
 
@@ -74,15 +81,19 @@ def main() -> None:
     ap.add_argument("--sizes", default="64,128")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--start", choices=("coarse", "scratch"), default="coarse",
+                    help="the cold cycle's start (default: coarse-to-fine, as hipwear cycle)")
     ap.add_argument("--couette-scheme", type=int, default=None,
                     help="1 or 2 (default: the paper preset's, 2)")
     a = ap.parse_args()
     rows = []
-    print(f"couette_scheme = {a.couette_scheme or preset('paper').numerics.couette_scheme}")
+    print(f"couette_scheme = {a.couette_scheme or preset('paper').numerics.couette_scheme}; "
+          "cold cycle from " + ("the coarse-to-fine start" if a.start == "coarse"
+                                else "scratch on its own mesh"))
     print(f"{'n':>5} {'WU ms':>7} {'cold step':>16} {'warm step':>16} {'cycle cold':>16} "
           f"{'cycle warm':>16} {'warm-cycle step':>16}")
     for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.steps, a.couette_scheme)
+        r = bench(n, a.steps, a.couette_scheme, a.start)
         rows.append(r)
         print(f"{n:>5} {r['work_unit_s'] * 1e3:7.3f} "
               f"{r['cold_step_s']:7.2f}s {r['cold_step_wu']:6.0f}WU "
@@ -92,7 +103,8 @@ def main() -> None:
               f"{r['warm_cycle_mean_step_wu']:8.0f}WU", flush=True)
     if len(rows) > 1:
         for a_, b_ in zip(rows, rows[1:]):
-            print(f"warm cycle {b_['n']}² / {a_['n']}²: "
+            print(f"cycle {b_['n']}² / {a_['n']}²: cold "
+                  f"{b_['cycle_cold_s'] / a_['cycle_cold_s']:.2f}×, warm "
                   f"{b_['cycle_warm_s'] / a_['cycle_warm_s']:.2f}×")
     if a.json:
         with open(a.json, "w") as fh:

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from hipwear.config import override_scenario, preset
-from hipwear.model import build_model, cycle_settings
-from hipwear.simulation import COARSE_START, _first_cycle
+from hipwear.model import build_model
+from hipwear.simulation import first_cycle
 
 
 def cycle(n: int, scheme: int):
@@ -32,7 +32,7 @@ def cycle(n: int, scheme: int):
                                              "numerics.couette_scheme": scheme})
     m = build_model(sc)
     t0 = time.perf_counter()
-    cyc = _first_cycle(m, m.h_static(), cycle_settings(sc), COARSE_START)
+    cyc = first_cycle(m)
     return cyc, time.perf_counter() - t0, sc.wear.boundary_film
 
 

@@ -373,3 +373,25 @@ def test_an_unknown_preconditioner_is_refused_by_name():
 
     with pytest.raises(ValueError, match="preconditioner = 'ilu'.*allowed: 'truncated'"):
         SolverSettings(preconditioner="ilu")
+
+
+def test_the_truncation_radius_grows_with_the_mesh(periodic):
+    # one cell per 128 of the shorter direction (ehl.truncation_for, measured in session 15):
+    # every mesh below 256² keeps radius 1, so its results are unchanged
+    from hipwear.config import override_scenario, preset
+    from hipwear.lubrication.ehl import truncation_for
+    from hipwear.model import solver_settings
+
+    assert [truncation_for((n, n)) for n in (8, 64, 128, 255, 256, 384, 512)] == \
+        [1, 1, 1, 1, 2, 3, 4]
+    assert truncation_for((512, 128)) == 1
+    assert solver_settings(preset("paper")).truncation == 2  # 256²
+    quick = preset("quick")
+    assert solver_settings(quick).truncation == 1
+    sc = override_scenario(quick, {"numerics.n_theta": 300, "numerics.n_phi": 260})
+    assert solver_settings(sc).truncation == 2
+    # a wider stencil changes only the Krylov path: the same steps to the solver's tolerance
+    model, cyc = periodic
+    out = _warm_cycles(model, cyc, "truncation", (1, 2))
+    np.testing.assert_allclose(out[2].h, out[1].h, rtol=1e-4)
+    np.testing.assert_allclose(out[2].p_max, out[1].p_max, rtol=1e-4)

@@ -155,6 +155,44 @@ def test_coarse_to_fine_start_of_the_first_update_agrees_with_the_cold_start(mon
     assert coarse_start_cycle(odd, 8) is None
 
 
+def test_first_cycle_reports_every_mesh_and_matches_the_cold_cycle():
+    # the start `hipwear cycle` and a run's first update use: 24² from the 12² cycle
+    from hipwear.simulation import first_cycle
+
+    sc = _scenario({"numerics": {"n_theta": 24, "n_phi": 24}})
+    seen = []
+    got = first_cycle(build_model(sc), coarsest=12,
+                      progress=lambda mesh, k, n: seen.append((mesh, k, n)))
+    meshes = [m for m, _, _ in seen]
+    assert meshes[0] == "12×12" and meshes[-1] == "24×24"
+    assert meshes == sorted(meshes, key=lambda m: int(m.split("×")[0]))  # coarse, then fine
+    assert seen[-1][1:] == (got.n_steps, got.n_steps)
+    cold = first_cycle(build_model(sc), coarsest=0)
+    # the fine march starts near its periodic state: the first cycle changes the film by
+    # ≈ 1 (relative), against ≈ 30 from the cold start-up (measured)
+    assert got.history[0] < 0.1 * cold.history[0]
+    # both periodic to 1e-3 in film, each step solved to 1e-6 in pressure
+    assert np.allclose(got.h, cold.h, rtol=2e-3, atol=0)
+    assert np.allclose(got.h_min, cold.h_min, rtol=2e-3)
+
+
+def test_cycle_command_starts_from_the_coarse_cycle(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    import hipwear.simulation as simulation
+    from hipwear.cli import app
+
+    calls = []
+    real = simulation.first_cycle
+    monkeypatch.setattr(simulation, "first_cycle",
+                        lambda model, **kw: calls.append(model.grid.shape) or real(model, **kw))
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[numerics]\nn_theta = 16\nn_phi = 16\nsteps_per_cycle = 8\n")
+    res = CliRunner().invoke(app, ["cycle", str(cfg), "-o", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    assert calls == [(16, 16)]
+
+
 def test_crash_while_writing_keeps_the_last_checkpoint(tmp_path, tiny_run, monkeypatch):
     sc, sim, st = tiny_run
     path = tmp_path / "checkpoint.npz"

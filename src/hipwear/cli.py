@@ -105,28 +105,29 @@ def cycle(
 ) -> None:
     """One periodic transient lubrication cycle: NetCDF file and figures (Figs. 8–9).
 
-    A constant gait makes it a steady solve (e.g. examples/steady.toml)."""
-    from .lubrication.cycle import run_periodic_cycle
+    A constant gait makes it a steady solve (e.g. examples/steady.toml). On meshes of 96
+    cells per direction and more, the cycle starts from the periodic cycle of the mesh halved
+    (itself started so), as the first update of a wear run does."""
     from .lubrication.ehl import ConvergenceError
-    from .model import build_model, cycle_settings
+    from .model import build_model
     from .plots import plot_cycle, plot_film_contours, plot_gait, plot_ml_section
     from .results import cycle_dataset, load_peaks, write_dataset
+    from .simulation import first_cycle
 
     scenario = _load(config, preset)
     model = build_model(scenario)
     s = model.samples
     prog, task = _progress_bar(s.n_steps, "cycle steps")
-    done = [0]
+    done: dict[str, int] = {}
 
-    def progress(k, n):
-        done[0] += 1
-        prog.update(task, completed=k, description=f"cycle steps (pass {1 + (done[0] - 1) // n})")
+    def progress(mesh, k, n):
+        done[mesh] = done.get(mesh, 0) + 1
+        prog.update(task, completed=k,
+                    description=f"cycle steps, {mesh} (pass {1 + (done[mesh] - 1) // n})")
 
     try:
         with prog:
-            cyc = run_periodic_cycle(model.solver, s.load, s.omega, s.dt, model.h_static(),
-                                     model.cold, settings=cycle_settings(scenario),
-                                     progress=progress)
+            cyc = first_cycle(model, progress=progress)
     except ConvergenceError as exc:
         _fail(str(exc), 3)
     ds = cycle_dataset(model, cyc)

@@ -24,7 +24,7 @@ from .config import Scenario
 from .grid import SphereGrid, cup_grid, head_grid
 from .lubrication import kernels
 from .lubrication.cycle import CycleSettings
-from .lubrication.ehl import EHLSolver, SolverSettings
+from .lubrication.ehl import EHLSolver, SolverSettings, truncation_for
 
 __all__ = [
     "Model",
@@ -121,7 +121,8 @@ def solver_settings(scenario: Scenario) -> SolverSettings:
     return SolverSettings(boundary_film=scenario.wear.boundary_film,
                           pressure_tolerance=n.pressure_tolerance,
                           load_tolerance=n.load_tolerance, max_iterations=n.max_iterations,
-                          couette_scheme=n.couette_scheme)
+                          couette_scheme=n.couette_scheme,
+                          truncation=truncation_for((n.n_theta, n.n_phi)))
 
 
 def cycle_settings(scenario: Scenario) -> CycleSettings:

@@ -54,6 +54,7 @@ __all__ = [
     "save_checkpoint",
     "load_checkpoint",
     "CheckpointError",
+    "first_cycle",
 ]
 
 
@@ -180,8 +181,8 @@ class Simulation:
         settings = cycle_settings(m.scenario)
         if prev is None:
             # the first update: from the periodic cycle of a coarser mesh where there is one
-            # (coarse_start_cycle), else from a cold steady solve and a start-up march
-            cyc = _first_cycle(m, h_static, settings, self.coarse_start)
+            # (first_cycle), else from a cold steady solve and a start-up march
+            cyc = first_cycle(m, h_static, settings, self.coarse_start)
         else:
             cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold, prev,
                                      settings)
@@ -336,12 +337,15 @@ class Simulation:
         return state
 
 
-def coarse_start_cycle(model: Model, coarsest: int = COARSE_START) -> _WarmCycle | None:
+def coarse_start_cycle(model: Model, coarsest: int = COARSE_START,
+                       progress: Callable[[str, int, int], None] | None = None
+                       ) -> _WarmCycle | None:
     """A start for the first (unworn) cycle of ``model``: the periodic cycle of the same
     scenario on the mesh halved in both directions, itself started this way while the halved
     mesh has at least ``coarsest`` cells per direction, interpolated bilinearly to this mesh
     (p, h per step; e as it is). ``None`` where the mesh is odd or halving it would go below
-    ``coarsest``. Raises :class:`ConvergenceError` if the coarse cycle fails.
+    ``coarsest``. Raises :class:`ConvergenceError` if the coarse cycle fails. ``progress``
+    is passed on to :func:`first_cycle` of the coarse mesh.
 
     The fine cycle started from it is solved to the full tolerances and tested for
     periodicity as any other, so the start changes the result only within those tolerances
@@ -359,7 +363,7 @@ def coarse_start_cycle(model: Model, coarsest: int = COARSE_START) -> _WarmCycle
                                                 "numerics.n_phi": nph // 2}))
     base = cycle_settings(sc)
     settings = replace(base, periodicity_tolerance=max(base.periodicity_tolerance, 1e-2))
-    cyc = _first_cycle(coarse, coarse.h_static(), settings, coarsest)
+    cyc = first_cycle(coarse, settings=settings, coarsest=coarsest, progress=progress)
     coarse.solver.reset()
     th, ph = model.grid.mesh()
 
@@ -369,23 +373,32 @@ def coarse_start_cycle(model: Model, coarsest: int = COARSE_START) -> _WarmCycle
     return _WarmCycle(to_fine(cyc.p), np.array(cyc.e, float), to_fine(cyc.h))
 
 
-def _first_cycle(model: Model, h_static: np.ndarray, settings, coarsest: int) -> CycleResult:
-    """The periodic cycle on the unworn surfaces of ``model``: started from
+def first_cycle(model: Model, h_static: np.ndarray | None = None, settings=None,
+                coarsest: int = COARSE_START,
+                progress: Callable[[str, int, int], None] | None = None) -> CycleResult:
+    """The periodic cycle on the unworn surfaces of ``model`` (``h_static``: the model's own
+    by default; ``settings``: the scenario's cycle settings by default), started from
     :func:`coarse_start_cycle` where there is one and it succeeds, otherwise (or if the cycle
-    from it fails) cold, from scratch."""
+    from it fails) cold, from scratch (``coarsest = 0``: always cold). What a wear run's
+    first update and ``hipwear cycle`` solve. ``progress(mesh, k, n)`` is told each solved
+    step, ``mesh`` naming the mesh (``"128×128"``), coarse ones included."""
     s = model.samples
+    h_static = model.h_static() if h_static is None else h_static
+    settings = cycle_settings(model.scenario) if settings is None else settings
+    label = "×".join(str(k) for k in model.grid.shape)
+    on_step = None if progress is None else (lambda k, n: progress(label, k, n))
     try:
-        prev = coarse_start_cycle(model, coarsest)
+        prev = coarse_start_cycle(model, coarsest, progress)
     except ConvergenceError:
         prev = None
     if prev is not None:
         try:
             return run_periodic_cycle(model.solver, s.load, s.omega, s.dt, h_static,
-                                      model.cold, prev, settings)
+                                      model.cold, prev, settings, progress=on_step)
         except ConvergenceError:
             model.solver.reset()
     return run_periodic_cycle(model.solver, s.load, s.omega, s.dt, h_static, model.cold, None,
-                              settings)
+                              settings, progress=on_step)
 
 
 @dataclass(frozen=True, eq=False)

@@ -48,6 +48,7 @@ __all__ = [
     "StepInput",
     "StepSolution",
     "EHLSolver",
+    "truncation_for",
 ]
 
 
@@ -86,7 +87,8 @@ class SolverSettings:
     max_iterations: int = 60
     # radius (cells) of the truncated influence stencil in the preconditioner, ≥ 1. Measured
     # on the ProSim cycle at 64²: radii 1–4 need the same GMRES iterations (what they miss is
-    # the elastic far field), and radius 1 factorises and solves fastest
+    # the elastic far field), and radius 1 factorises and solves fastest. On finer meshes the
+    # radius matters: a scenario's solver takes ``truncation_for(mesh)`` (one cell per 128)
     truncation: int = 1
     # the shape of that stencil: "box" (max(|di|, |dj|) ≤ r, 9 points at r = 1) or "diamond"
     # (|di| + |dj| ≤ r, 5 points at r = 1: the Reynolds operator's own pattern, so a cheaper
@@ -152,6 +154,22 @@ class SolverSettings:
         if not (isinstance(self.truncation, int) and self.truncation >= 1):
             raise ValueError(f"solver: truncation = {self.truncation!r}; must be an integer "
                              f"≥ 1 (cells)")
+
+
+def truncation_for(shape: tuple[int, int]) -> int:
+    """The truncation radius of the preconditioner's influence stencil for a mesh of
+    ``shape = (nθ, nφ)`` cells: one cell per 128 cells of the shorter direction, at least one,
+    so that the stencil reaches about the same distance on the sphere on every mesh.
+
+    Measured on the paper's joint (``benchmarks/bench_truncation.py``, session 15): the
+    first periodic cycle from the coarse start, then a warm cycle after a 1 nm surface
+    change. At 128², radius 2 needs more Krylov products per warm step than radius 1 (5.74
+    against 4.89) and its cycles cost the same within the noise. At 256², radius 2 needs
+    fewer (8.65 against 11.58): the warm cycle takes 27.1 against 32.7 s and the first cycle
+    238 against 263 s, with 20 % more factor entries. Radius 3 at 256² saves no more (8.42
+    products). At 64², radii 1–4 need the same.
+    """
+    return max(1, min(int(shape[0]), int(shape[1])) // 128)
 
 
 @dataclass(frozen=True, eq=False)
