@@ -167,7 +167,8 @@ def truncation_for(shape: tuple[int, int]) -> int:
     against 4.89) and its cycles cost the same within the noise. At 256², radius 2 needs
     fewer (8.65 against 11.58): the warm cycle takes 27.1 against 32.7 s and the first cycle
     238 against 263 s, with 20 % more factor entries. Radius 3 at 256² saves no more (8.42
-    products). At 64², radii 1–4 need the same.
+    products). At 64², radii 1–4 need the same. Whole 256² wear updates are the same at
+    radius 1 and 2 within 2.4 % (``benchmarks/results/checkpoint_update.txt``).
     """
     return max(1, min(int(shape[0]), int(shape[1])) // 128)
 
