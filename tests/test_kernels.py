@@ -1,7 +1,17 @@
 """The compiled kernels (hipwear.lubrication.kernels) equal the numpy code they replace, bit
 for bit: the Reynolds residual and Jacobian stencils, the Newton product's Reynolds rows, and
 the Cross film terms; and a whole transient cycle solved with them equals one solved with the
-plain forms."""
+plain forms.
+
+The Cross film terms are bit-equal only where numpy's ``power`` is the C library's ``pow``,
+which the compiled kernel calls. numpy may dispatch power to its own SIMD code, which differs
+from ``pow`` by one unit in the last place in ≈ 5 % of values. That happened on an AMD Zen 5
+host in session 16; with ``NPY_DISABLE_CPU_FEATURES="X86_V3 X86_V4 AVX512_ICL"`` it was
+libm's again, and both branches below were run there. Where it differs, the film terms are
+compared to rounding, and the cycle test keeps the compiled film terms in both runs, so that
+it still checks the other kernels bit for bit."""
+
+import math
 
 import numpy as np
 import pytest
@@ -12,6 +22,18 @@ from hipwear.grid import cup_grid, patch_grid
 from hipwear.lubrication import ehl, kernels, reynolds
 from hipwear.lubrication.cycle import run_periodic_cycle
 from hipwear.model import build_model, cycle_settings
+
+
+def _numpy_power_is_libm() -> bool:
+    """Whether numpy's power gives the C library's pow, bit for bit, on this CPU (checked on
+    the exponents of the Cross film terms over the range of their arguments)."""
+    x = 10 ** np.random.default_rng(5).uniform(-3, 9, 4000)
+    beta = rheology.PAPER_CROSS.beta
+    return all(np.array_equal(np.power(x, b), np.array([math.pow(v, b) for v in x]))
+               for b in (3.0, beta, beta - 1.0))
+
+
+NUMPY_POWER_IS_LIBM = _numpy_power_is_libm()
 
 GRIDS = {
     "cup 13x10": lambda: cup_grid(13, 10, 0.018),
@@ -111,13 +133,19 @@ def test_cross_film_terms_equal_the_solver_numpy_path():
     fast = kernels.cross_film_terms(fluid)(h, speed, 1e-3 * solver.settings.boundary_film)
     for x, y in zip(plain, fast):
         assert np.all(np.isfinite(y))
-        np.testing.assert_array_equal(y, x)
+        if NUMPY_POWER_IS_LIBM:
+            np.testing.assert_array_equal(y, x)
+        else:
+            # one-ulp differences in each power (≤ 3 per term) and the sum in dε/dh, whose
+            # shear-thinning term has the other sign: a few ulp of the larger term
+            np.testing.assert_allclose(y, x, rtol=1e-13, atol=0)
 
 
 @pytest.mark.parametrize("scheme", [1, 2])
 def test_a_cycle_with_the_kernels_equals_one_with_the_plain_forms(monkeypatch, scheme):
     """A cold and a warm-started ProSim cycle (paper physics, 16², 12 steps): pressures,
-    films, eccentricities and Krylov counts equal bit for bit with and without the kernels."""
+    films, eccentricities and Krylov counts equal bit for bit with and without the kernels
+    (the film terms' kernel only where numpy's power is libm's: module docstring)."""
     sc = override_scenario(preset("paper"), {
         "numerics.n_theta": 16, "numerics.n_phi": 16, "numerics.steps_per_cycle": 12,
         "numerics.couette_scheme": scheme})
@@ -141,9 +169,10 @@ def test_a_cycle_with_the_kernels_equals_one_with_the_plain_forms(monkeypatch, s
     monkeypatch.setattr(reynolds, "residual", reynolds.residual_plain)
     monkeypatch.setattr(reynolds, "jacobian_stencils", reynolds.jacobian_stencils_plain)
     monkeypatch.setattr(ehl._Jacobian, "rows", rows_csr)
-    monkeypatch.setattr(kernels, "cross_film_terms", lambda fluid: None)
+    if NUMPY_POWER_IS_LIBM:
+        monkeypatch.setattr(kernels, "cross_film_terms", lambda fluid: None)
     m, *plain = run()
-    assert m.solver.film_terms is None
+    assert (m.solver.film_terms is None) == NUMPY_POWER_IS_LIBM
     for a, b in zip(fast, plain):
         for field in ("p", "h", "e", "matvecs", "iterations"):
             np.testing.assert_array_equal(getattr(a, field), getattr(b, field))

@@ -14,8 +14,10 @@ its test reference:
 
 They do the same floating-point operations in the same order as the code they replace, so the
 results are equal bit for bit (``tests/test_kernels.py``; numba does not contract a·b + c into
-fused multiply-adds unless asked to with ``fastmath``). What they save is numpy's temporaries
-and passes: ≈ 20 array operations per residual, ≈ 60 per Jacobian (session 14).
+fused multiply-adds unless asked to with ``fastmath``). The one exception is the powers of the
+Cross film terms on CPUs where numpy has its own SIMD power (:func:`film_terms_cross`). What
+they save is numpy's temporaries and passes: ≈ 20 array operations per residual, ≈ 60 per
+Jacobian (session 14).
 
 Offsets and faces follow :mod:`.reynolds`: fields are ``[i_θ, j_φ]``; θ-face ``i`` lies between
 cells ``i`` and ``i + 1`` (``u_theta[i + 1]``), φ-face ``j`` between ``j`` and ``j + 1``.
@@ -349,7 +351,11 @@ def reynolds_rows(a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h, rey, cav
 def film_terms_cross(h, speed, h_floor, eta_zero, eta_inf, alpha, beta, d_rest):
     """ε = h³/η, dε/dh and η for a Cross fluid with γ̇ = |v|/h (Eq. 14–15), the film floored
     at ``h_floor``: :meth:`.ehl.EHLSolver._eps` with :func:`hipwear.rheology.cross` and
-    :func:`hipwear.rheology.cross_derivative`, in the same operations (bit for bit).
+    :func:`hipwear.rheology.cross_derivative`, in the same operations: bit for bit where
+    numpy's ``power`` is the C library's ``pow``, which numba calls. Where numpy dispatches
+    power to its own SIMD code (seen on an AMD Zen 5 host), it is one ulp off ``pow`` in
+    ≈ 5 % of values; the solver's results then follow this kernel, not the numpy path
+    (``tests/test_kernels.py``).
 
     Returns ``(eps, deps, eta)``. Where ``speed = 0`` the shear-thinning term of dε/dh is 0
     (dη/dγ̇ is unbounded at γ̇ = 0 for β < 1, and |v| = 0 multiplies it); where a moving
