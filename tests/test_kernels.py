@@ -9,7 +9,8 @@ from ``pow`` by one unit in the last place in ≈ 5 % of values. That happened o
 host in session 16; with ``NPY_DISABLE_CPU_FEATURES="X86_V3 X86_V4 AVX512_ICL"`` it was
 libm's again, and both branches below were run there. Where it differs, the film terms are
 compared to rounding, and the cycle test keeps the compiled film terms in both runs, so that
-it still checks the other kernels bit for bit."""
+it still checks the other kernels bit for bit, then compares a run with the numpy film terms
+to the step tolerance."""
 
 import math
 
@@ -176,3 +177,14 @@ def test_a_cycle_with_the_kernels_equals_one_with_the_plain_forms(monkeypatch, s
     for a, b in zip(fast, plain):
         for field in ("p", "h", "e", "matvecs", "iterations"):
             np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    if not NUMPY_POWER_IS_LIBM:
+        # the numpy film terms too: their ulps move the cycle by rounding only (measured on
+        # the session-16 host: ≤ 6e-13 relative, the same Krylov counts); within the step
+        # tolerance (1e-6 of p_ref) wherever a branch of the limiter or the active set flips
+        monkeypatch.setattr(kernels, "cross_film_terms", lambda fluid: None)
+        m, *numpy_terms = run()
+        assert m.solver.film_terms is None
+        for a, b in zip(fast, numpy_terms):
+            np.testing.assert_allclose(b.p, a.p, rtol=0, atol=1e-6 * np.abs(a.p).max())
+            np.testing.assert_allclose(b.h, a.h, rtol=1e-6)
+            np.testing.assert_allclose(b.e, a.e, rtol=0, atol=1e-6 * np.abs(a.e).max())
