@@ -14,10 +14,9 @@ Runs a ``paper``-preset wear run (the paper's numerics) on a ``--size``² mesh u
   norms. A small part says that the error is smooth: a correction computed on a mesh 2× or
   4× coarser would remove most of it.
 
-Semismooth Newton converges quadratically here with a constant of about 1–4 in these units
-(at 64², 7e-2 → 5e-3 → 3e-5 → 5e-8; at 128², 7e-4 → 2e-6 → 9e-8). Against the 1e-6
-tolerance a start at 1e-2 costs two iterations, and so does one at 1e-3; one iteration needs a
-start of ≈ 3e-4 or less (``benchmarks/results/update_start.txt``, NOTES.md, session 16).
+The last lines give the Newton iterations per step by the start residual's decade. Against the
+1e-6 tolerance a start at 1e-2 costs two iterations at 128², and so does one below 1e-3
+(``benchmarks/results/update_start.txt``; NOTES.md, session 16, has the residual histories).
 """
 
 from __future__ import annotations
