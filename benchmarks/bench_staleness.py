@@ -23,7 +23,9 @@ solution, where the inexact-Newton forcing loosens it), with these preconditione
                   exceeds ``--threshold`` × the Reynolds diagonal, and the contact rows):
                   ``z_S ← z_S − J_SS⁻¹ (J_SS − M_SS) z_S`` after ``z = M⁻¹ r``, with J_SS the
                   exact (dense, full-kernel) Jacobian on S and M the sparse preconditioner.
-                  It costs no Jacobian product; J_SS is checked against the solver's product.
+                  It costs no Jacobian product. J_SS is checked against the Newton product
+                  of ``newton_system`` (which, like the solver's, applies the deformation
+                  FFT and ``kernels.reynolds_rows``).
 
 ``--in-run`` then solves the same update twice more, without carried preconditioners (every
 one built in the update, so each carries the correction): as the solver does, and with the
