@@ -2,7 +2,8 @@
 at a given mesh, in seconds and in work units.
 
     python benchmarks/bench_run.py [--sizes 64,128] [--updates 6] [--fresh]
-        [--solver FIELD=VALUE,...] [--json FILE] [--progress] [--checkpoint DIR]
+        [--solver FIELD=VALUE,...] [--numerics FIELD=VALUE,...] [--json FILE] [--progress]
+        [--checkpoint DIR]
 
 ``--updates 0`` runs all 80 updates and reports the measured wall time. With fewer, the run is
 extrapolated as build + measured updates + the remaining updates × the mean of the last three
@@ -13,9 +14,12 @@ at 128² and under 15 minutes at 256² on this 2-core machine. ``--fresh`` runs 
 (``Simulation(keep_preconditioners=False, coarse_start=0)``: every update factorises its
 preconditioners afresh, and the first starts cold on its own mesh), for a baseline measured
 in the same conditions. ``--solver`` sets ``SolverSettings`` fields (e.g. ``refresh_growth=0``)
-for a variant. The work unit is timed before and after the run (contention shows as a
-difference); the deformation evaluations and factorisations per update are counted, as the
-part of the cost that contention does not change.
+for a variant; ``--numerics`` overrides ``[numerics]`` keys of the scenario (e.g.
+``periodicity_tolerance=1e-2``), checked as a configuration file's are. The work unit is
+timed before and after the run (contention shows as a difference); the deformation
+evaluations and factorisations per update are counted, as the part of the cost that
+contention does not change. ``--json`` also keeps every update's rates, volumes and depths
+(``records``), by which a variant's accuracy is judged.
 
 ``--checkpoint DIR`` makes a run longer than one sitting measurable (a 2 Mc run at 256² takes
 hours): after every update the state goes to ``DIR/<n>/state.npz`` (``save_checkpoint``,
@@ -71,9 +75,24 @@ def _resume(where: Path, key: dict, sim: Simulation, sc):
     return st, done["updates"][: st.updates_done], done["pieces"]
 
 
+def numerics_fields(text: str) -> dict:
+    """``"a=1e-2,b=3"`` → ``{"numerics.a": 0.01, "numerics.b": 3}`` (numbers as numbers; the
+    scenario's validation names a bad key or value)."""
+    out = {}
+    for item in filter(None, (x.strip() for x in text.split(","))):
+        key, _, val = item.partition("=")
+        try:
+            out[f"numerics.{key}"] = json.loads(val)
+        except json.JSONDecodeError:
+            out[f"numerics.{key}"] = val
+    return out
+
+
 def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
-          progress: bool = False, checkpoint: str | None = None) -> dict:
-    sc = override_scenario(preset("paper"), {"numerics.n_theta": n, "numerics.n_phi": n})
+          progress: bool = False, checkpoint: str | None = None,
+          numerics: dict | None = None) -> dict:
+    sc = override_scenario(preset("paper"), {**(numerics or {}), "numerics.n_theta": n,
+                                             "numerics.n_phi": n})
     wu = time_work_unit(n, n, repeats=30)
     t0 = time.perf_counter()
     kw = dict(keep_preconditioners=False, coarse_start=0) if fresh else {}
@@ -84,7 +103,8 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
     t_build = time.perf_counter() - t0
     count = count_deformations(model.solver)  # instrumentation only
     todo = sim.n_updates if updates <= 0 else min(updates, sim.n_updates)
-    key = {"n": n, "fresh": fresh, "solver": solver or {}}
+    key = {"n": n, "fresh": fresh, "solver": solver or {}, **({"numerics": numerics}
+                                                            if numerics else {})}
     where = Path(checkpoint) / str(n) if checkpoint else None
     if where is not None:
         where.mkdir(parents=True, exist_ok=True)
@@ -135,8 +155,14 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
             "steps_solved": steps, "late_step_wu": step_wu,
             "measured": measured, "run_s": total, "run_wu": total / wu,
             "n_updates": sim.n_updates, "updates_run": todo, "pieces": pieces,
+            "numerics": numerics or {},
             "cup_volume": st.records[-1]["cup_volume"],
-            "head_volume": st.records[-1]["head_volume"]}
+            "head_volume": st.records[-1]["head_volume"],
+            # the wear path, update by update (what a variant's accuracy is judged by)
+            "records": [{k: r[k] for k in ("cup_rate", "head_rate", "cup_volume", "head_volume",
+                                           "cup_max_depth", "head_max_depth", "h_min_mean",
+                                           "cycles_to_periodic") if k in r}
+                        for r in st.records]}
 
 
 def main() -> None:
@@ -146,6 +172,8 @@ def main() -> None:
     ap.add_argument("--fresh", action="store_true",
                     help="no carried preconditioners, no coarse start (up to session 7)")
     ap.add_argument("--solver", default="", help="SolverSettings fields, e.g. refresh_growth=0")
+    ap.add_argument("--numerics", default="",
+                    help="scenario [numerics] keys, e.g. periodicity_tolerance=1e-2")
     ap.add_argument("--json", default=None)
     ap.add_argument("--progress", action="store_true", help="a line per update on stderr")
     ap.add_argument("--checkpoint", default=None, metavar="DIR",
@@ -154,7 +182,8 @@ def main() -> None:
     solver, _ = solver_fields(a.solver, "--solver")
     rows = []
     for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.updates, a.fresh, solver, a.progress, a.checkpoint)
+        r = bench(n, a.updates, a.fresh, solver, a.progress, a.checkpoint,
+                  numerics_fields(a.numerics))
         rows.append(r)
         ups = ", ".join(f"{t:.1f}" for t in r["update_s"][:8])
         more = ", …" if len(r["update_s"]) > 8 else ""
@@ -165,7 +194,8 @@ def main() -> None:
                     f"{sum(p['restore_s'] for p in r['pieces']):.0f} s, not counted")
         steps = r["steps_solved"]
         dfm, fac = r["deformations"], r["factorizations"]
-        label = (" (fresh)" if a.fresh else "") + (f" ({a.solver})" if a.solver else "")
+        label = ((" (fresh)" if a.fresh else "") + (f" ({a.solver})" if a.solver else "")
+                 + (f" ({a.numerics})" if a.numerics else ""))
         print(f"{n}²{label}: WU {r['work_unit_s'] * 1e3:.3f} ms "
               f"(after: {r['work_unit_after_s'] * 1e3:.3f} ms); updates [{ups}{more}] s; "
               f"cycles per update: mean {sum(cyc) / len(cyc):.2f} (first {cyc[:6]}); "
