@@ -47,7 +47,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from _instrument import count_deformations, solver_fields  # noqa: E402
 
-from hipwear.config import override_scenario, preset, scenario_hash  # noqa: E402
+from hipwear.config import (  # noqa: E402
+    override_scenario,
+    parse_overrides,
+    preset,
+    scenario_hash,
+)
 from hipwear.elasticity import time_work_unit  # noqa: E402
 from hipwear.model import build_model  # noqa: E402
 from hipwear.results import atomic_write  # noqa: E402
@@ -76,16 +81,10 @@ def _resume(where: Path, key: dict, sim: Simulation, sc):
 
 
 def numerics_fields(text: str) -> dict:
-    """``"a=1e-2,b=3"`` → ``{"numerics.a": 0.01, "numerics.b": 3}`` (numbers as numbers; the
-    scenario's validation names a bad key or value)."""
-    out = {}
-    for item in filter(None, (x.strip() for x in text.split(","))):
-        key, _, val = item.partition("=")
-        try:
-            out[f"numerics.{key}"] = json.loads(val)
-        except json.JSONDecodeError:
-            out[f"numerics.{key}"] = val
-    return out
+    """``"a=1e-2,b=3"`` → ``{"numerics.a": 0.01, "numerics.b": 3}``, read as the command line's
+    overrides are (``config.parse_overrides``); the scenario's validation names a bad key or
+    value."""
+    return parse_overrides(f"numerics.{x.strip()}" for x in text.split(",") if x.strip())
 
 
 def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
