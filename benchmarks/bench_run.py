@@ -118,9 +118,11 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
     while st.updates_done < todo:
         t = time.perf_counter()
         c0, f0 = count[0], model.solver.factorizations
+        l0 = model.solver.local_factorizations
         st = sim.step(st)
         row = {"s": time.perf_counter() - t, "deformations": count[0] - c0,
                "factorizations": model.solver.factorizations - f0,
+               "local_factorizations": model.solver.local_factorizations - l0,
                "piece": len(pieces) - 1}
         done.append(row)
         if where is not None:
@@ -132,11 +134,13 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
         if progress:  # one line per update, so that a run cut short still leaves its figures
             print(f"{n}² update {len(done)}/{todo}: {row['s']:.1f} s, "
                   f"{row['deformations']} deformations, {row['factorizations']} "
-                  f"factorisations, {st.records[-1].get('steps_solved')} steps; updates so far "
+                  f"factorisations ({row['local_factorizations']} local), "
+                  f"{st.records[-1].get('steps_solved')} steps; updates so far "
                   f"{sum(r['s'] for r in done):.0f} s", file=sys.stderr, flush=True)
     times = [r["s"] for r in done]
     deformations = [r["deformations"] for r in done]
     factorizations = [r["factorizations"] for r in done]
+    local_factorizations = [r.get("local_factorizations", 0) for r in done]
     wu_after = time_work_unit(n, n, repeats=30)
     tail = times[-3:]
     measured = todo == sim.n_updates
@@ -150,6 +154,7 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
     return {"n": n, "fresh": fresh, "work_unit_s": wu, "work_unit_after_s": wu_after,
             "solver": solver or {}, "build_s": t_build, "update_s": times,
             "deformations": deformations, "factorizations": factorizations,
+            "local_factorizations": local_factorizations,
             "cycles_to_periodic": [r["cycles_to_periodic"] for r in st.records],
             "steps_solved": steps, "late_step_wu": step_wu,
             "measured": measured, "run_s": total, "run_wu": total / wu,
@@ -200,7 +205,8 @@ def main() -> None:
               f"cycles per update: mean {sum(cyc) / len(cyc):.2f} (first {cyc[:6]}); "
               f"steps solved per update: first {steps[:6]}; deformations "
               f"{sum(dfm)} ({sum(dfm[-10:]) / len(dfm[-10:]):.0f} per update in the last "
-              f"{len(dfm[-10:])}), factorisations {sum(fac)}; a solved step of the last "
+              f"{len(dfm[-10:])}), factorisations {sum(fac)} (and "
+              f"{sum(r['local_factorizations'])} local); a solved step of the last "
               f"three updates {r['late_step_wu']:.0f} WU; 2 Mc run "
               f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU ({how}); volumes after it: cup "
               f"{r['cup_volume']:.7e}, head {r['head_volume']:.7e} m³", flush=True)

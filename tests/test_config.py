@@ -508,6 +508,19 @@ def test_couette_scheme_defaults_to_second_order_and_reaches_the_solver():
         scenario_from_dict({"numerics": {"couette_scheme": 3}})
 
 
+def test_local_newton_is_on_by_default_reaches_the_solver_and_must_be_a_boolean():
+    from hipwear.model import solver_settings
+
+    assert solver_settings(Scenario()).local_threshold > 0
+    assert solver_settings(preset("paper")).local_threshold > 0
+    assert solver_settings(preset("quick")).local_threshold == 0.0  # 48²: no gain there
+    off = scenario_from_dict({"numerics": {"local_newton": False}})
+    assert solver_settings(off).local_threshold == 0.0
+    for bad in (1, "yes", 0.5):
+        with pytest.raises(ConfigError, match=r"numerics\.local_newton = .*true or false"):
+            scenario_from_dict({"numerics": {"local_newton": bad}})
+
+
 def test_reference_outputs_pin_the_scheme_they_were_computed_with():
     # every reference made before session 13 used the first-order scheme; their configs say so,
     # so that they still reproduce with the second-order default

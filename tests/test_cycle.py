@@ -53,6 +53,19 @@ def _cycle_wear(model, cyc):
     return float(np.sum(depth * model.grid.cell_areas()))
 
 
+def _worn_after_unworn(model, cyc, deepest):
+    """Surfaces worn by the cycle's wear pattern scaled to ``deepest`` (m), a re-run of the
+    cycle on the unworn ones, and the preconditioners it stored (what a wear update meets)."""
+    s = model.samples
+    solver = model.solver
+    depth = sum(wear_depth(_law(model), cyc.p[k], solver.speed(s.omega[k]), cyc.h[k], s.dt)
+                for k in range(cyc.n_steps))
+    worn = model.h_static() + depth * (deepest / depth.max())
+    solver.reset()
+    unworn = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 1e-9, model.cold, cyc)
+    return worn, unworn, dict(solver._slots)
+
+
 def test_cold_cycle_is_not_periodic_after_one_cycle():
     model = build_model(scenario_from_dict(SMALL))
     s = model.samples
@@ -106,13 +119,15 @@ def test_step_preconditioners_change_cost_not_solution(periodic):
     last factorisation through the cycle (which may or may not need a refresh), and gives the
     same films to the solver's tolerance: two solutions that each meet it differ by its
     conditioned image (≈ 2e-5 relative in the film at 24², measured), bounded here at 1e-4,
-    ten times below the periodicity tolerance."""
+    ten times below the periodicity tolerance. Checked on the global solve alone (no local
+    Newton steps, which factorise on their own cells)."""
     import dataclasses
 
     model, cyc = periodic
     s = model.samples
     solver = model.solver
-    original = solver.settings
+    kept = solver.settings
+    original = dataclasses.replace(kept, local_threshold=0.0)
     out = {}
     try:
         for on in (False, True):
@@ -127,7 +142,7 @@ def test_step_preconditioners_change_cost_not_solution(periodic):
                               model.cold, first)
             out[on] = (again, solver.factorizations - f0)
     finally:
-        solver.settings = original
+        solver.settings = kept
     (chained, n_chained), (slots, n_slots) = out[False], out[True]
     assert n_slots == 0 <= n_chained
     assert slots.matvecs.sum() < chained.matvecs.sum()
@@ -159,25 +174,78 @@ def test_the_predictor_changes_cost_not_solution(periodic):
     np.testing.assert_allclose(predicted.h_min, plain.h_min, rtol=1e-4)
 
 
+def test_local_newton_steps_change_cost_not_solution(periodic):
+    """SolverSettings.local_threshold (numerics.local_newton): after a step's first Newton
+    iteration the Newton system is solved on the cells whose residual is not negligible, with
+    a preconditioner factorised there. On surfaces worn by a cycle's wear pattern scaled to
+    50 nm, under the unworn cycle's stored preconditioners (what a wear update meets), local
+    steps are taken, every step meets the same tolerances (run_cycle raises otherwise), and
+    the films agree with the global solve's to the solver's conditioned image (1.2e-4
+    measured, at two cells of 24 and 74 nm next to the boundary film; bounded at 2e-4, five
+    times below the periodicity tolerance). Cells over ``local_max_fraction`` of the mesh send the
+    step back to the global solve: then the cycle is the global one bit for bit. (Fewer
+    Krylov products show on finer meshes, where the residual sits on a small part of the
+    mesh: benchmarks, NOTES.md session 19; here the contact is a third of the mesh.)"""
+    import dataclasses
+
+    model, cyc = periodic
+    s = model.samples
+    solver = model.solver
+    original = solver.settings
+    worn, unworn, made_unworn = _worn_after_unworn(model, cyc, 50e-9)
+    out = {}
+    try:
+        for name, kw in (("global", dict(local_threshold=0.0)),
+                         ("local", dict(local_threshold=0.01)),
+                         ("too many cells", dict(local_threshold=0.01,
+                                                 local_max_fraction=1e-9))):
+            solver.settings = dataclasses.replace(original, **kw)
+            solver.restore({})
+            solver._slots.update(made_unworn)
+            l0 = solver.local_factorizations
+            out[name] = (run_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, unworn),
+                         solver.local_factorizations - l0)
+    finally:
+        solver.settings = original
+        solver.reset()
+    (plain, n_plain), (local, n_local), (fallback, n_fallback) = (
+        out["global"], out["local"], out["too many cells"])
+    assert n_plain == 0 == n_fallback < n_local
+    np.testing.assert_allclose(local.h, plain.h, rtol=2e-4)
+    np.testing.assert_allclose(local.h_min, plain.h_min, rtol=2e-4)
+    assert np.array_equal(fallback.h, plain.h) and np.array_equal(fallback.p, plain.p)
+    assert np.array_equal(fallback.matvecs, plain.matvecs)
+
+
+def test_local_newton_settings_are_checked_by_name():
+    from hipwear.lubrication.ehl import SolverSettings
+
+    for kw, match in ((dict(local_threshold=-1.0), "local_threshold = -1.0"),
+                      (dict(local_halo=-1), "local_halo = -1"),
+                      (dict(local_from=0), "local_from = 0"),
+                      (dict(local_max_fraction=0.0), r"local_max_fraction = 0.0; must be in")):
+        with pytest.raises(ValueError, match=match):
+            SolverSettings(**kw)
+
+
 def test_aged_preconditioners_are_refreshed_cost_not_solution(periodic):
     """SolverSettings.refresh_growth: factorisations made on the unworn surfaces, then used on
     surfaces worn by a cycle's wear pattern scaled to 2 µm deep (what a carried preconditioner
     meets tens of updates later), are refreshed where GMRES needs more than 1.5× the
     iterations per decade of their first solve; the next cycle on those surfaces then needs
     fewer Krylov products than with the aged ones kept (measured 235 against 420 here), and
-    the films agree to the solver's tolerance (bounded at 1e-4 as above; 4.4e-5 measured)."""
+    the films agree to the solver's tolerance (bounded at 1e-4 as above; 4.4e-5 measured).
+    The rule is checked on the global solve alone (no local Newton steps, which use fresh
+    factorisations of their own; with them the films agree to 1.03e-4 here, one cell at 21 nm
+    near the boundary film)."""
     import dataclasses
 
     model, cyc = periodic
     s = model.samples
     solver = model.solver
-    depth = sum(wear_depth(_law(model), cyc.p[k], solver.speed(s.omega[k]), cyc.h[k], s.dt)
-                for k in range(cyc.n_steps))
-    worn = model.h_static() + depth * (2e-6 / depth.max())
-    original = solver.settings
-    solver.reset()
-    unworn = run_cycle(solver, s.load, s.omega, s.dt, model.h_static() + 1e-9, model.cold, cyc)
-    made_unworn = dict(solver._slots)
+    original = dataclasses.replace(solver.settings, local_threshold=0.0)
+    kept_settings = solver.settings
+    worn, unworn, made_unworn = _worn_after_unworn(model, cyc, 2e-6)
     out = {}
     try:
         for growth in (0.0, 1.5):
@@ -190,7 +258,7 @@ def test_aged_preconditioners_are_refreshed_cost_not_solution(periodic):
             again = run_cycle(solver, s.load, s.omega, s.dt, worn + 1e-9, model.cold, first)
             out[growth] = (refreshed, again)
     finally:
-        solver.settings = original
+        solver.settings = kept_settings
         solver.reset()
     (n_kept, kept), (n_refreshed, refreshed) = out[0.0], out[1.5]
     assert n_refreshed > n_kept + 5

@@ -188,3 +188,54 @@ def test_a_cycle_with_the_kernels_equals_one_with_the_plain_forms(monkeypatch, s
             np.testing.assert_allclose(b.p, a.p, rtol=0, atol=1e-6 * np.abs(a.p).max())
             np.testing.assert_allclose(b.h, a.h, rtol=1e-6)
             np.testing.assert_allclose(b.e, a.e, rtol=0, atol=1e-6 * np.abs(a.e).max())
+
+
+@pytest.mark.parametrize("truncation", [1, 2])
+def test_the_local_matrix_is_the_truncated_matrix_on_the_cells(truncation):
+    # the compiled local assembly (kernels.local_truncated_matrix), its numpy definition and
+    # the rows and columns `cells` of the whole truncated matrix agree: the same pattern, the
+    # same entries to rounding (the influence sums are not in BLAS's order), the same e columns
+    import dataclasses
+
+    from scipy import ndimage
+
+    model = build_model(override_scenario(preset("quick"), {
+        "numerics.n_theta": 20, "numerics.n_phi": 20, "numerics.steps_per_cycle": 8,
+        "numerics.couette_scheme": 2}))
+    solver = model.solver
+    solver.settings = dataclasses.replace(solver.settings, truncation=truncation,
+                                          local_truncation=truncation)
+    s = model.samples
+    h_static = model.h_static()
+    inp = ehl.StepInput(load=s.load[2], omega=s.omega[2],
+                        h_static=h_static[2] if h_static.ndim == 3 else h_static)
+    sol = solver.solve_cold(inp, *model.cold)
+    p, e = sol.p * 1.01, sol.e  # an iterate off the solution: every branch present
+    omega = np.asarray(inp.omega, float)
+    ut, up = reynolds.velocity_fluxes(solver.grid, omega)
+    h, _ = solver.film(inp, p, e)
+    eps, deps, _ = solver._eps(h, solver.speed(omega))
+    (s_l, s_h), jac, coupled = solver._scales(inp, p, h, eps, deps, ut, up)
+    ev = solver._evaluate(inp, p, e, ut, up, solver.speed(omega), (s_l, s_h))
+    a, c, pf = ev["a"].ravel(), ev["c"].ravel(), p.ravel()
+    branch = np.where(pf <= np.minimum(a, c), 1, np.where(a <= c, 0, 2))
+    rey, cav, con = branch == 0, branch == 1, branch == 2
+    assert rey.any() and cav.any()
+    cells = np.flatnonzero(ndimage.binary_dilation(
+        (np.abs(ev["phi"]) > 1e-3 * p.max()), np.ones((3, 3), bool), iterations=2).ravel())
+    assert 0 < len(cells) < solver.n
+    args = (jac, coupled, s_l.ravel(), s_h, rey, cav, con)
+    whole, e_whole = solver._truncated_matrix(*args)
+    m_c, e_c = solver._local_matrix(*args, cells)
+    m_p, e_p = solver._local_matrix_plain(*args, cells)
+    ref = whole[cells][:, cells].tocsr()
+    ref.eliminate_zeros()
+    ref.sort_indices()
+    for m in (m_c, m_p):
+        assert np.array_equal(m.indptr, ref.indptr) and np.array_equal(m.indices, ref.indices)
+        # sums of 9–25 products with cancellation: rounding of ≈ 1e-14 relative
+        np.testing.assert_allclose(m.data, ref.data, rtol=1e-13,
+                                   atol=1e-15 * np.abs(ref.data).max())
+    for e_ in (e_c, e_p):
+        np.testing.assert_allclose(e_, e_whole[cells], rtol=1e-14,
+                                   atol=1e-14 * np.abs(e_whole).max())

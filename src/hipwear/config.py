@@ -125,6 +125,12 @@ def _integer(v: Any) -> int:
     return int(f)
 
 
+def _boolean(v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise PydanticCustomError("bool_type", "not true or false")
+    return v
+
+
 def _string(v: Any) -> str:
     if not isinstance(v, str):
         raise PydanticCustomError("string_type", "not a string")
@@ -134,6 +140,7 @@ def _string(v: Any) -> str:
 Real = Annotated[float, BeforeValidator(_number)]
 Int = Annotated[int, BeforeValidator(_integer)]
 Str = Annotated[str, BeforeValidator(_string)]
+Bool = Annotated[bool, BeforeValidator(_boolean)]
 
 
 def _f(default: Any = ..., *, unit: str = "", description: str | None = None, **kw: Any) -> Any:
@@ -662,6 +669,11 @@ class Numerics(_Model):
         2, ge=1, le=2,
         description="the film on the cell faces in the Couette term of Eq. 13: 1 = first-order "
                     "upwind, 2 = second-order upwind with the minmod limiter (1 or 2)")
+    local_newton: Bool = _f(
+        True,
+        description="solve a step's Newton systems only on the cells whose residual is not "
+                    "negligible, with a preconditioner factorised there afresh (the same "
+                    "tolerances; fewer Krylov products and factorisations); true or false")
 
     @model_validator(mode="after")
     def _schedule(self) -> Numerics:

@@ -122,7 +122,9 @@ def solver_settings(scenario: Scenario) -> SolverSettings:
                           pressure_tolerance=n.pressure_tolerance,
                           load_tolerance=n.load_tolerance, max_iterations=n.max_iterations,
                           couette_scheme=n.couette_scheme,
-                          truncation=truncation_for((n.n_theta, n.n_phi)))
+                          truncation=truncation_for((n.n_theta, n.n_phi)),
+                          local_threshold=SolverSettings.local_threshold if n.local_newton
+                          else 0.0)
 
 
 def cycle_settings(scenario: Scenario) -> CycleSettings:

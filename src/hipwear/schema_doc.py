@@ -39,8 +39,8 @@ def _type_name(ann) -> str:
     if origin is tuple:
         return "list of " + _type_name(typing.get_args(ann)[0])
     if isinstance(ann, type):
-        return {"float": "number", "int": "integer", "str": "string"}.get(ann.__name__,
-                                                                          ann.__name__)
+        return {"float": "number", "int": "integer", "str": "string",
+                "bool": "boolean"}.get(ann.__name__, ann.__name__)
     return str(ann)
 
 
@@ -54,6 +54,8 @@ def _default(info) -> str:
         return "derived" if True else ""
     if isinstance(v, tuple):
         return "[" + ", ".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v) + "]"
+    if isinstance(v, bool):
+        return "true" if v else "false"
     if isinstance(v, float):
         return f"{v:g}"
     return f'"{v}"' if isinstance(v, str) else str(v)
@@ -88,8 +90,10 @@ def _section(model: type[BaseModel], path: str, lines: list[str]) -> None:
             nested.append((name, subs))
             lines.append(f"| `{name}` | section | | | see below |")
             continue
+        allowed = ("true or false" if _type_name(info.annotation) == "boolean"
+                   else _constraints(info))
         lines.append(f"| `{name}` | {_type_name(info.annotation)} | {_default(info)} | {unit} "
-                     f"| {_constraints(info)} |")
+                     f"| {allowed} |")
     for name, subs in nested:
         for sub in subs:
             _section(sub, f"{path}.{name}" if path else name, lines)

@@ -23,6 +23,13 @@ assembled as stencils on a CSR pattern built once per mesh (:mod:`.reynolds`). T
 preconditioner is kept and reused while it keeps working, one per instant of the gait cycle
 (``slot``), which is what makes warm-started steps cheap. Near convergence GMRES is asked only
 for what the Newton step needs (inexact Newton forcing).
+
+Local Newton steps (``SolverSettings.local_threshold``, on by default): where the residual of
+an iterate sits on a small part of the mesh (the loaded contact of a warm-started step), the
+Newton system is solved on those cells only, with the e unknowns and load rows and the
+pressure elsewhere held, and preconditioned by the same truncated matrix restricted to those
+cells and factorised afresh, so that it has the iterate's own active set, which a stored
+factorisation loses. The convergence test stays on the whole mesh.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy import ndimage
 
 from .. import krylov
 from .._blas import one_blas_thread
@@ -135,6 +143,24 @@ class SolverSettings:
     # ProSim cycle at 64²: 15 instead of 28 matvecs per step, no factorisations in a re-run
     # cycle (about 100 in memory: ≈ 6 MB each at 128², ≈ 30 MB at 256²)
     step_preconditioners: bool = True
+    # local Newton steps (session 19; scenario key numerics.local_newton): from Newton
+    # iteration ``local_from`` on, the Newton system is solved only on the cells whose residual
+    # exceeds ``local_threshold`` × ``pressure_tolerance`` × p_ref, grown by ``local_halo``
+    # cells (with the three e unknowns and load rows; the pressure elsewhere is held), by
+    # GMRES with the truncated preconditioner (radius ``local_truncation``, 0: ``truncation``)
+    # of that iterate factorised afresh on those cells. The step's tolerances and convergence
+    # test are unchanged (the whole mesh). Where the cells are more than
+    # ``local_max_fraction`` of the mesh, a local GMRES fails, or a local step does not halve
+    # the residual, the step goes on globally with the stored preconditioner. 0 turns this
+    # off. Why: a carried factorisation loses the active set, not the values (session 17), and
+    # the residual of a warm-started step sits on a few thousand cells (the loaded contact).
+    # Measured (NOTES.md, session 19): later 128² wear updates −27 % deformations, the 256²
+    # ones −14 % and nearly no global factorisations
+    local_threshold: float = 0.01
+    local_halo: int = 1
+    local_from: int = 1
+    local_truncation: int = 1
+    local_max_fraction: float = 0.3
 
     def __post_init__(self):
         if self.couette_scheme not in (1, 2):
@@ -151,6 +177,21 @@ class SolverSettings:
         if not (isinstance(self.refresh_min, int) and self.refresh_min >= 1):
             raise ValueError(f"solver: refresh_min = {self.refresh_min!r}; must be an integer "
                              f"≥ 1 (GMRES iterations)")
+        if not (self.local_threshold >= 0 and math.isfinite(self.local_threshold)):
+            raise ValueError(f"solver: local_threshold = {self.local_threshold!r}; must be a "
+                             f"finite number ≥ 0 (0: no local Newton steps)")
+        if not (isinstance(self.local_halo, int) and self.local_halo >= 0):
+            raise ValueError(f"solver: local_halo = {self.local_halo!r}; must be an integer "
+                             f"≥ 0 (cells)")
+        if not (isinstance(self.local_truncation, int) and self.local_truncation >= 0):
+            raise ValueError(f"solver: local_truncation = {self.local_truncation!r}; must be "
+                             f"an integer ≥ 0 (cells; 0: truncation)")
+        if not (isinstance(self.local_from, int) and self.local_from >= 1):
+            raise ValueError(f"solver: local_from = {self.local_from!r}; must be an integer "
+                             f"≥ 1 (Newton iterations)")
+        if not (0 < self.local_max_fraction <= 1):
+            raise ValueError(f"solver: local_max_fraction = {self.local_max_fraction!r}; must "
+                             f"be in (0, 1]")
         if not (isinstance(self.truncation, int) and self.truncation >= 1):
             raise ValueError(f"solver: truncation = {self.truncation!r}; must be an integer "
                              f"≥ 1 (cells)")
@@ -205,6 +246,7 @@ class StepSolution:
     factorizations: int
     seconds: float
     extra: dict = field(default_factory=dict)
+    local_iterations: int = 0  # Newton iterations solved on part of the mesh (local steps)
 
 
 def _cycling(history: list[float], period_max: int = 4, repeats: int = 4) -> bool:
@@ -318,8 +360,10 @@ class EHLSolver:
         self._precond: _Preconditioner | None = None
         self._slots: dict[int, _Preconditioner] = {}
         self._box_kernel = None
+        self._tables: dict = {}
         self._dist = None
         self.factorizations = 0
+        self.local_factorizations = 0
 
     def reset(self) -> None:
         """Forget the stored preconditioner (the next solve factorises afresh): makes a cycle's
@@ -480,7 +524,9 @@ class EHLSolver:
         index in the cycle) selects the preconditioner kept for that instant when
         ``settings.step_preconditioners`` is on: the one stored there, or a fresh
         factorisation at the first iterate if there is none; the one in use at the end is
-        stored back. Raises :class:`ConvergenceError` if the tolerances are not met.
+        stored back. Newton systems whose residual sits on few cells are solved there
+        (local steps, module docstring). Raises :class:`ConvergenceError` if the tolerances
+        are not met.
         """
         t0 = time.perf_counter()
         st = self.settings
@@ -522,6 +568,8 @@ class EHLSolver:
 
         it = 0
         converged = False
+        local_ok = True
+        local_steps = 0
         m_best = math.inf
         watchdog = 3
         while True:
@@ -568,24 +616,29 @@ class EHLSolver:
                 out[n:] = self.area_n @ dp
                 return out
 
+            def matvec_rows(dp, de, jac_=jac, s_l=s_l, rey=rey, cav=cav, nrm=nrm, s_h=s_h):
+                # the pressure rows of the product for a full-mesh dp (the local solve)
+                dh = self.deform(dp.reshape(shape)).ravel() - de @ nrm
+                out = np.empty(n)
+                jac_.rows(dp.reshape(shape), dh.reshape(shape), s_l, s_h, rey, cav, out)
+                return out
+
             rhs = -np.concatenate([phi, ev["load"]])
-            precond = self._precond
-            if precond is None or not reuse_preconditioner:
-                precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
-                self._precond = precond
-            sol = krylov.gmres(matvec, rhs, precond.solve, rtol=rtol, restart=60,
-                               maxiter=st.gmres_maxiter)
-            lin_its += sol.iterations
-            if (not sol.converged or sol.iterations > st.refresh_after
-                    or self._aged(precond, sol.iterations, rtol)):
-                # the stored factorisation no longer fits: refresh it now (and retry if failing)
-                precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
-                self._precond = precond
-                if not sol.converged:
-                    sol = krylov.gmres(matvec, rhs, precond.solve, rtol=rtol, restart=60,
-                                       maxiter=st.gmres_maxiter)
-                    lin_its += sol.iterations
-            x = sol.x
+            cells = None
+            if (st.local_threshold > 0 and local_ok and it >= st.local_from and not dry
+                    and st.preconditioner == "truncated"):
+                cells = self._local_cells(phi, p_ref)
+            if cells is not None:
+                x, n_lin, n_mv = self._local_solve(cells, matvec_rows, jac, bk, s_l, s_h, rey,
+                                                   cav, con, rhs, rtol)
+                lin_its += n_lin
+                matvecs += n_mv
+                local_steps += x is not None
+            if cells is None or x is None:
+                x, n_lin = self._global_solve(matvec, rhs, rtol, jac, bk, s_l, s_h, rey, cav,
+                                              con, reuse_preconditioner)
+                lin_its += n_lin
+            res_before = res_p
             dp = x[:n].reshape(shape)
             de = x[n:]
             # damped update with a backtracking line search on the merit function
@@ -612,6 +665,9 @@ class EHLSolver:
                 watchdog = 3
             p, e = p_new, e_new
             p_ref = max(p_ref, float(p.max()))
+            if cells is not None and (float(np.abs(ev_new["phi"]).max()) / p_ref
+                                      > 0.5 * res_before):
+                local_ok = False  # a local step that stalls: the rest of the step is global
             # converged already with the scales of the iterate before (they differ by the last
             # Newton step): stop here, the Jacobian at this iterate would go unused
             res_p = float(np.abs(ev_new["phi"]).max()) / p_ref
@@ -665,7 +721,153 @@ class EHLSolver:
             factorizations=self.factorizations - n_fact0,
             seconds=time.perf_counter() - t0,
             extra={"h_at_p_max": float(h[i_c])},
+            local_iterations=local_steps,
         )
+
+    def _global_solve(self, matvec, rhs, rtol, jac, bk, s_l, s_h, rey, cav, con,
+                      reuse_preconditioner):
+        """GMRES on the whole Newton system with the stored (or a fresh) preconditioner; the
+        refresh rules of ``refresh_after`` and ``refresh_growth``. Returns (x, iterations)."""
+        st = self.settings
+        precond = self._precond
+        if precond is None or not reuse_preconditioner:
+            precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
+            self._precond = precond
+        sol = krylov.gmres(matvec, rhs, precond.solve, rtol=rtol, restart=60,
+                           maxiter=st.gmres_maxiter)
+        its = sol.iterations
+        if (not sol.converged or sol.iterations > st.refresh_after
+                or self._aged(precond, sol.iterations, rtol)):
+            # the stored factorisation no longer fits: refresh it now (and retry if failing)
+            precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
+            self._precond = precond
+            if not sol.converged:
+                sol = krylov.gmres(matvec, rhs, precond.solve, rtol=rtol, restart=60,
+                                   maxiter=st.gmres_maxiter)
+                its += sol.iterations
+        return sol.x, its
+
+    def _local_cells(self, phi: np.ndarray, p_ref: float) -> np.ndarray | None:
+        """The cells of a local Newton step: residual above ``local_threshold`` ×
+        ``pressure_tolerance`` × p_ref, grown by ``local_halo`` cells (None: too many)."""
+        st = self.settings
+        shape = self.grid.shape
+        mask = (np.abs(phi) > st.local_threshold * st.pressure_tolerance * p_ref).reshape(shape)
+        if st.local_halo > 0:
+            mask = ndimage.binary_dilation(mask, structure=np.ones((3, 3), bool),
+                                           iterations=st.local_halo)
+        cells = np.flatnonzero(mask.ravel())
+        if len(cells) == 0 or len(cells) > st.local_max_fraction * self.n:
+            return None
+        return cells
+
+    def _local_solve(self, cells, matvec_rows, jac, bk, s_l, s_h, rey, cav, con, rhs, rtol):
+        """GMRES on the Newton system restricted to ``cells`` (and the three e unknowns and
+        load rows), the pressure elsewhere held; the preconditioner is the truncated one of
+        this iterate on those cells, factorised afresh, so it has this iterate's branches.
+        Returns (x on the whole mesh or None if GMRES failed, iterations, products)."""
+        n = self.n
+        m_loc, e_loc = self._local_matrix(jac, bk, s_l, s_h, rey, cav, con, cells)
+        pc = _Preconditioner(m_loc, e_loc, np.ascontiguousarray(self.area_n[:, cells]))
+        self.local_factorizations += 1
+        k = len(cells)
+        area_loc = self.area_n[:, cells]
+        count = [0]
+
+        def matvec(x):
+            count[0] += 1
+            dp = np.zeros(n)
+            dp[cells] = x[:k]
+            return np.concatenate([matvec_rows(dp, x[k:])[cells], area_loc @ x[:k]])
+
+        sol = krylov.gmres(matvec, np.concatenate([rhs[:n][cells], rhs[n:]]), pc.solve,
+                           rtol=rtol, restart=60, maxiter=self.settings.gmres_maxiter)
+        if not sol.converged:
+            return None, sol.iterations, count[0]
+        x = np.zeros(n + 3)
+        x[cells] = sol.x[:k]
+        x[n:] = sol.x[k:]
+        return x, sol.iterations, count[0]
+
+    def _local_matrix(self, jac, coupled, s_l, s_h, rey, cav, con, cells):
+        """The truncated preconditioner matrix of :meth:`_truncated_matrix` restricted to the
+        rows and columns ``cells`` (ascending flat indices) and its e columns there, assembled
+        on those rows only (compiled: :func:`.kernels.local_truncated_matrix`)."""
+        r = self.settings.local_truncation or self.settings.truncation
+        nt, nph = self.grid.shape
+        kind = self.settings.truncation_shape
+        box = (reynolds.diamond_offsets if kind == "diamond" else reynolds.box_offsets)(r)
+        _, k_os, k_o = self._influence_table(r, kind, box, jac.offsets_b)
+        box_di = np.array([o[0] for o in box], dtype=np.int64)
+        box_dj = np.array([o[1] for o in box], dtype=np.int64)
+        order = np.argsort(box_di * nph + box_dj, kind="stable")
+        a_box = np.array([box.index(o) for o in reynolds.OFFSETS_5], dtype=np.int64)
+        b_di = np.array([o[0] for o in jac.offsets_b], dtype=np.int64)
+        b_dj = np.array([o[1] for o in jac.offsets_b], dtype=np.int64)
+        n = self.n
+        indptr, indices, data, e_loc = kernels.local_truncated_matrix(
+            np.ascontiguousarray(cells, dtype=np.int64), nt, nph, box_di, box_dj, order,
+            np.ascontiguousarray(k_os), np.ascontiguousarray(k_o),
+            jac.a_st.reshape(len(reynolds.OFFSETS_5), n), a_box,
+            jac.b_st.reshape(len(jac.offsets_b), n), b_di, b_dj, s_l, float(s_h), rey, cav,
+            con, coupled, self.normals_flat)
+        k = len(cells)
+        return sp.csr_matrix((data, indices, indptr), shape=(k, k)), e_loc
+
+    def _influence_table(self, r, kind, box, offsets_b):
+        """K(o − s) for box offsets o and B's offsets s, and K(o) (cached per radius)."""
+        key = (r, kind, offsets_b)
+        table = self._tables.get(key)
+        if table is None:
+            nt, nph = self.grid.shape
+            k_os = np.array([[self.kernel[nt - 1 + oi - si, nph - 1 + oj - sj]
+                              for (si, sj) in offsets_b] for (oi, oj) in box])
+            table = self._tables[key] = (key, k_os, self._kernel_at(box))
+        return table
+
+    def _local_matrix_plain(self, jac, coupled, s_l, s_h, rey, cav, con, cells):
+        """:meth:`_local_matrix` in numpy (the definition the compiled kernel replaces)."""
+        r = self.settings.local_truncation or self.settings.truncation
+        nt, nph = self.grid.shape
+        kind = self.settings.truncation_shape
+        box = (reynolds.diamond_offsets if kind == "diamond" else reynolds.box_offsets)(r)
+        _, k_os, k_o = self._influence_table(r, kind, box, jac.offsets_b)
+        k = len(cells)
+        nb = len(jac.offsets_b)
+        rey_c, cav_c, con_c = rey[cells], cav[cells], con[cells]
+        b_c = jac.b_st.reshape(nb, -1)[:, cells]
+        coef = k_os @ (b_c * (rey_c & coupled[cells]))
+        a_c = jac.a_st.reshape(len(reynolds.OFFSETS_5), -1)[:, cells]
+        for q, o in enumerate(reynolds.OFFSETS_5):
+            coef[box.index(o)] += a_c[q]
+        coef *= -s_l[cells] * rey_c
+        coef[0] += cav_c
+        coef += k_o[:, None] * (s_h * con_c)
+        local = np.full(nt * nph, -1, dtype=np.int64)
+        local[cells] = np.arange(k)
+        ci, cj = np.divmod(cells, nph)
+        rows, cols, vals = [], [], []
+        for q, (oi, oj) in enumerate(box):
+            ti, tj = ci + oi, cj + oj
+            inside = (ti >= 0) & (ti < nt) & (tj >= 0) & (tj < nph)
+            col = np.where(inside, local[np.where(inside, ti * nph + tj, 0)], -1)
+            keep = (col >= 0) & (coef[q] != 0)
+            rows.append(np.flatnonzero(keep))
+            cols.append(col[keep])
+            vals.append(coef[q][keep])
+        m_loc = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                      np.concatenate(cols))), shape=(k, k))
+        m_loc.sort_indices()
+        # e columns: ∂h/∂e = −n; (B n) on the rows of ``cells`` from B's stencil
+        nrm = self.normals_flat  # (3, n)
+        bn = np.zeros((3, k))
+        for q, (oi, oj) in enumerate(jac.offsets_b):
+            ti, tj = ci + oi, cj + oj
+            inside = (ti >= 0) & (ti < nt) & (tj >= 0) & (tj < nph)
+            g = np.where(inside, ti * nph + tj, 0)
+            bn += np.where(inside, b_c[q], 0.0) * nrm[:, g]
+        e_loc = ((s_l[cells] * rey_c) * bn - s_h * con_c * nrm[:, cells]).T
+        return m_loc, np.ascontiguousarray(e_loc)
 
     def initial_guess(self, inp: StepInput, composite_modulus: float, clearance: float,
                       centre_film: float | None = None):
@@ -940,6 +1142,11 @@ class EHLSolver:
         return _Preconditioner(m_pp, e_cols, np.ascontiguousarray(g_rows), right=right)
 
     def _build_truncated(self, jac, coupled, s_l, s_h, rey, cav, con):
+        m_pp, e_cols = self._truncated_matrix(jac, coupled, s_l, s_h, rey, cav, con)
+        self.factorizations += 1
+        return _Preconditioner(m_pp, e_cols, self.area_n)
+
+    def _truncated_matrix(self, jac, coupled, s_l, s_h, rey, cav, con):
         # Only rows whose film derivative matters (elastically coupled Reynolds rows) and the
         # contact rows carry the truncated influence stencil; elsewhere the 5-point operator.
         # As a stencil on the box (or diamond) of radius r:
@@ -971,8 +1178,7 @@ class EHLSolver:
         e_rey = (s_l * rey)[:, None] * (jac.b @ nrm)
         e_con = -s_h * con[:, None] * nrm
         e_cols = e_rey + e_con
-        self.factorizations += 1
-        return _Preconditioner(m_pp, e_cols, self.area_n)
+        return m_pp, e_cols
 
 
 @dataclass(frozen=True, eq=False)

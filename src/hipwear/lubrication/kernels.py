@@ -10,12 +10,17 @@ its test reference:
 * :func:`reynolds_rows` — ``where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh))``, the
   Newton Jacobian-vector product of :meth:`.ehl.EHLSolver.solve` with A and B applied as
   stencils instead of as CSR matrices (``A @ dp`` sums a row's entries in column order; so
-  does this).
+  does this);
+* :func:`local_truncated_matrix` — the truncated preconditioner matrix of
+  :meth:`.ehl.EHLSolver._truncated_matrix` restricted to the cells of a local Newton step,
+  ``M[cells][:, cells]``, and its e columns there (:meth:`.ehl.EHLSolver._local_matrix_plain`).
 
 They do the same floating-point operations in the same order as the code they replace, so the
 results are equal bit for bit (``tests/test_kernels.py``; numba does not contract a·b + c into
-fused multiply-adds unless asked to with ``fastmath``). The one exception is the powers of the
-Cross film terms on CPUs where numpy has its own SIMD power (:func:`film_terms_cross`). What
+fused multiply-adds unless asked to with ``fastmath``). Two exceptions: the powers of the
+Cross film terms on CPUs where numpy has its own SIMD power (:func:`film_terms_cross`), and
+:func:`local_truncated_matrix`, whose influence sums are not in BLAS's order (equal to
+rounding; it feeds only a preconditioner). What
 they save is numpy's temporaries and passes: ≈ 20 array operations per residual, ≈ 60 per
 Jacobian (session 14).
 
@@ -31,7 +36,7 @@ from numba import njit
 from ..rheology import cross_derivative_at_rest
 
 __all__ = ["residual", "jacobian_stencils", "reynolds_rows", "film_terms_cross",
-           "cross_film_terms"]
+           "cross_film_terms", "local_truncated_matrix"]
 
 
 @njit(cache=True)
@@ -400,3 +405,79 @@ def cross_film_terms(fluid):
                                 *params)
 
     return film_terms
+
+
+@njit(cache=True)
+def local_truncated_matrix(cells, nt, nph, box_di, box_dj, order, k_os, k_o, a_st, a_box,
+                           b_st, b_di, b_dj, s_l, s_h, rey, cav, con, coupled, nrm):
+    """The rows and columns ``cells`` (ascending flat indices) of the truncated preconditioner
+    matrix ``M[o] = −s_L rey (A[o] + sel Σ_s B_s K(o − s)) + cav δ_o0 + s_h con K(o)`` on the
+    box offsets ``(box_di, box_dj)`` (``order``: the box slots in column order), as CSR
+    arrays ``(indptr, indices, data)`` without zero entries, and its e columns
+    ``s_L rey (B n) − s_h con n`` on those rows, shape ``(len(cells), 3)``. ``k_os[o, s]`` is
+    K(o − s), ``k_o[o]`` K(o), ``a_box[t]`` the box slot of A's offset t; ``a_st``, ``b_st``
+    are (offsets, nθ·nφ)."""
+    n = nt * nph
+    k = cells.size
+    nbox = box_di.size
+    nb = b_di.size
+    local = np.full(n, -1, dtype=np.int64)
+    for r in range(k):
+        local[cells[r]] = r
+    indptr = np.zeros(k + 1, dtype=np.int64)
+    indices = np.empty(k * nbox, dtype=np.int64)
+    data = np.empty(k * nbox)
+    e_loc = np.zeros((k, 3))
+    coef = np.empty(nbox)
+    m = 0
+    for r in range(k):
+        g = cells[r]
+        i = g // nph
+        j = g - i * nph
+        for q in range(nbox):
+            coef[q] = 0.0
+        if rey[g]:
+            if coupled[g]:
+                for q in range(nbox):
+                    acc = 0.0
+                    for t in range(nb):
+                        acc += k_os[q, t] * b_st[t, g]
+                    coef[q] = acc
+            for t in range(a_box.size):
+                coef[a_box[t]] += a_st[t, g]
+            for q in range(nbox):
+                coef[q] *= -s_l[g]
+            bn0 = 0.0
+            bn1 = 0.0
+            bn2 = 0.0
+            for t in range(nb):
+                ii = i + b_di[t]
+                jj = j + b_dj[t]
+                if 0 <= ii < nt and 0 <= jj < nph:
+                    gg = ii * nph + jj
+                    bn0 += b_st[t, g] * nrm[0, gg]
+                    bn1 += b_st[t, g] * nrm[1, gg]
+                    bn2 += b_st[t, g] * nrm[2, gg]
+            e_loc[r, 0] = s_l[g] * bn0
+            e_loc[r, 1] = s_l[g] * bn1
+            e_loc[r, 2] = s_l[g] * bn2
+        elif cav[g]:
+            coef[0] = 1.0
+        elif con[g]:
+            for q in range(nbox):
+                coef[q] = k_o[q] * s_h
+            e_loc[r, 0] = -s_h * nrm[0, g]
+            e_loc[r, 1] = -s_h * nrm[1, g]
+            e_loc[r, 2] = -s_h * nrm[2, g]
+        for u in range(nbox):
+            q = order[u]
+            ii = i + box_di[q]
+            jj = j + box_dj[q]
+            if 0 <= ii < nt and 0 <= jj < nph and coef[q] != 0.0:
+                c = local[ii * nph + jj]
+                if c >= 0:
+                    indices[m] = c
+                    data[m] = coef[q]
+                    m += 1
+        indptr[r + 1] = m
+    return indptr, indices[:m].copy(), data[:m].copy(), e_loc
