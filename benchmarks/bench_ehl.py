@@ -1,7 +1,8 @@
 """Cost of the coupled EHL step and of a ProSim cycle, in DC-FFT work units (DESIGN §7).
 
     python benchmarks/bench_ehl.py [--sizes 64,128] [--steps 100] [--couette-scheme 1|2]
-                                   [--start coarse|scratch] [--json FILE]
+                                   [--start coarse|scratch] [--numerics KEY=VALUE,...]
+                                   [--json FILE]
 
 For each mesh size: the work unit (one DC-FFT deformation evaluation, measured here, in this
 run), a cold steady solve at the first load peak, a warm-started step (the same instant after a
@@ -12,7 +13,9 @@ start it (``--start coarse``, the default: ``simulation.first_cycle``, from the 
 of the halved mesh on meshes of 96² and more, the coarse cycles' time included) or from
 scratch on its own mesh (``--start scratch``: a cold steady solve and the start-up march, the
 only start before session 15). Times are printed in seconds and in work units; targets: a
-warm-started step ≤ 50 WU on average, a cycle at 256² ≤ 5× one at 128².
+warm-started step ≤ 50 WU on average, a cycle at 256² ≤ 5× one at 128². ``--numerics``
+overrides ``[numerics]`` keys of the ``paper`` preset (e.g. ``local_newton=false``, the solver
+before session 19).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from bench_run import numerics_fields  # noqa: E402
 
 from hipwear.config import override_scenario, preset  # noqa: E402
 from hipwear.elasticity import time_work_unit  # noqa: E402
@@ -35,8 +39,10 @@ from hipwear.results import load_peaks  # noqa: E402
 from hipwear.simulation import COARSE_START, first_cycle  # noqa: E402
 
 
-def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse") -> dict:
-    over = {"numerics.n_theta": n, "numerics.n_phi": n, "numerics.steps_per_cycle": steps}
+def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse",
+          numerics: dict | None = None) -> dict:
+    over = {**(numerics or {}), "numerics.n_theta": n, "numerics.n_phi": n,
+            "numerics.steps_per_cycle": steps}
     if scheme is not None:
         over["numerics.couette_scheme"] = scheme
     sc = override_scenario(preset("paper"), over)
@@ -73,6 +79,7 @@ def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse") 
         "warm_cycle_gmres_per_newton": float(np.sum(cyc2.linear_iterations)
                                              / max(np.sum(cyc2.iterations), 1)),
         "h_min_min_nm": float(cyc.h_min.min() * 1e9),
+        "numerics": numerics or {},
     }
 
 
@@ -85,15 +92,19 @@ def main() -> None:
                     help="the cold cycle's start (default: coarse-to-fine, as hipwear cycle)")
     ap.add_argument("--couette-scheme", type=int, default=None,
                     help="1 or 2 (default: the paper preset's, 2)")
+    ap.add_argument("--numerics", default="",
+                    help="scenario [numerics] keys, e.g. local_newton=false")
     a = ap.parse_args()
+    numerics = numerics_fields(a.numerics)
     rows = []
     print(f"couette_scheme = {a.couette_scheme or preset('paper').numerics.couette_scheme}; "
           "cold cycle from " + ("the coarse-to-fine start" if a.start == "coarse"
-                                else "scratch on its own mesh"))
+                                else "scratch on its own mesh")
+          + (f"; numerics {a.numerics}" if a.numerics else ""))
     print(f"{'n':>5} {'WU ms':>7} {'cold step':>16} {'warm step':>16} {'cycle cold':>16} "
           f"{'cycle warm':>16} {'warm-cycle step':>16}")
     for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.steps, a.couette_scheme, a.start)
+        r = bench(n, a.steps, a.couette_scheme, a.start, numerics)
         rows.append(r)
         print(f"{n:>5} {r['work_unit_s'] * 1e3:7.3f} "
               f"{r['cold_step_s']:7.2f}s {r['cold_step_wu']:6.0f}WU "
