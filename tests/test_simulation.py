@@ -132,6 +132,29 @@ def test_preconditioners_are_carried_and_a_restored_state_steps_exactly_alike(tm
     assert d_plain == pytest.approx(d_live, rel=2.5e-3)
 
 
+def test_a_resumed_update_with_local_newton_steps_equals_the_live_one(tmp_path):
+    # local Newton steps factorise from the current iterate and keep nothing, so a resumed
+    # update equals the live one bit for bit; at 40² with the paper's physics they are taken
+    # (the tiny meshes above fall back to the global solve)
+    from hipwear.config import override_scenario, preset
+
+    sc = override_scenario(preset("paper"), {
+        "numerics.n_theta": 40, "numerics.n_phi": 40, "numerics.steps_per_cycle": 16,
+        "numerics.cycles_per_update": 250_000, "numerics.total_cycles": 1_000_000})
+    h = scenario_hash(sc)
+    sim = Simulation(build_model(sc))
+    s1 = sim.step(sim.step(sim.initial_state()))
+    back = load_checkpoint(save_checkpoint(s1, tmp_path / "checkpoint.npz", h), h)
+    l0 = sim.model.solver.local_factorizations
+    live = sim.step(s1)
+    assert sim.model.solver.local_factorizations > l0
+    again = Simulation(build_model(sc))
+    resumed = again.step(back)
+    assert again.model.solver.local_factorizations == sim.model.solver.local_factorizations - l0
+    for name in ("w_cup", "w_head", "warm_h"):
+        assert np.array_equal(getattr(resumed, name), getattr(live, name)), name
+
+
 def test_coarse_to_fine_start_of_the_first_update_agrees_with_the_cold_start(monkeypatch):
     from hipwear.simulation import coarse_start_cycle
 
