@@ -348,7 +348,6 @@ def test_the_distributive_preconditioner_is_the_truncated_product_with_the_lapla
         solver.settings = dataclasses.replace(original, truncation=4)
         built.clear()
         solver._build_truncated(*args)
-        solver._box_kernel = None
         j_full = built[-1]
         pre = solver._build_distributive(*args)
         m_dist = built[-1]
@@ -356,7 +355,6 @@ def test_the_distributive_preconditioner_is_the_truncated_product_with_the_lapla
         ehl._Preconditioner = plain
         solver._build_preconditioner = build
         solver.settings = original
-        solver._box_kernel = None
     r = pre.right.toarray()
     ii, jj = solver._offset_i, solver._offset_j
     dist1 = np.abs(ii[:, None] - ii[None, :]) + np.abs(jj[:, None] - jj[None, :])

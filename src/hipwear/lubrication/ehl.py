@@ -359,8 +359,7 @@ class EHLSolver:
         self._offset_i, self._offset_j = self._index_offsets()
         self._precond: _Preconditioner | None = None
         self._slots: dict[int, _Preconditioner] = {}
-        self._box_kernel = None
-        self._tables: dict = {}
+        self._tables: dict = {}  # _influence_table
         self._dist = None
         self.factorizations = 0
         self.local_factorizations = 0
@@ -603,24 +602,20 @@ class EHLSolver:
             s_h = scales[1]
             nrm = self.normals_flat  # (3, n)
 
-            # exact Jacobian-vector product
-            def matvec(x, jac_=jac, s_l=s_l, rey=rey, cav=cav, nrm=nrm, s_h=s_h):
+            # exact Jacobian-vector product: its pressure rows into ``out`` (also what a local
+            # step's product restricts), then the load rows
+            def matvec_rows(dp, de, out, jac_=jac, s_l=s_l, rey=rey, cav=cav, nrm=nrm,
+                            s_h=s_h):
+                dh = self.deform(dp.reshape(shape)).ravel() - de @ nrm
+                # where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh)), compiled
+                jac_.rows(dp.reshape(shape), dh.reshape(shape), s_l, s_h, rey, cav, out)
+
+            def matvec(x):
                 nonlocal matvecs
                 matvecs += 1
-                dp = x[:n]
-                de = x[n:]
-                dh = self.deform(dp.reshape(shape)).ravel() - de @ nrm
                 out = np.empty(n + 3)
-                # where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh)), compiled
-                jac_.rows(dp.reshape(shape), dh.reshape(shape), s_l, s_h, rey, cav, out[:n])
-                out[n:] = self.area_n @ dp
-                return out
-
-            def matvec_rows(dp, de, jac_=jac, s_l=s_l, rey=rey, cav=cav, nrm=nrm, s_h=s_h):
-                # the pressure rows of the product for a full-mesh dp (the local solve)
-                dh = self.deform(dp.reshape(shape)).ravel() - de @ nrm
-                out = np.empty(n)
-                jac_.rows(dp.reshape(shape), dh.reshape(shape), s_l, s_h, rey, cav, out)
+                matvec_rows(x[:n], x[n:], out[:n])
+                out[n:] = self.area_n @ x[:n]
                 return out
 
             rhs = -np.concatenate([phi, ev["load"]])
@@ -773,12 +768,14 @@ class EHLSolver:
         k = len(cells)
         area_loc = self.area_n[:, cells]
         count = [0]
+        dp = np.zeros(n)
+        rows = np.empty(n)
 
         def matvec(x):
             count[0] += 1
-            dp = np.zeros(n)
-            dp[cells] = x[:k]
-            return np.concatenate([matvec_rows(dp, x[k:])[cells], area_loc @ x[:k]])
+            dp[cells] = x[:k]  # zero elsewhere, always
+            matvec_rows(dp, x[k:], rows)
+            return np.concatenate([rows[cells], area_loc @ x[:k]])
 
         sol = krylov.gmres(matvec, np.concatenate([rhs[:n][cells], rhs[n:]]), pc.solve,
                            rtol=rtol, restart=60, maxiter=self.settings.gmres_maxiter)
@@ -793,45 +790,48 @@ class EHLSolver:
         """The truncated preconditioner matrix of :meth:`_truncated_matrix` restricted to the
         rows and columns ``cells`` (ascending flat indices) and its e columns there, assembled
         on those rows only (compiled: :func:`.kernels.local_truncated_matrix`)."""
-        r = self.settings.local_truncation or self.settings.truncation
         nt, nph = self.grid.shape
-        kind = self.settings.truncation_shape
-        box = (reynolds.diamond_offsets if kind == "diamond" else reynolds.box_offsets)(r)
-        _, k_os, k_o = self._influence_table(r, kind, box, jac.offsets_b)
-        box_di = np.array([o[0] for o in box], dtype=np.int64)
-        box_dj = np.array([o[1] for o in box], dtype=np.int64)
-        order = np.argsort(box_di * nph + box_dj, kind="stable")
-        a_box = np.array([box.index(o) for o in reynolds.OFFSETS_5], dtype=np.int64)
-        b_di = np.array([o[0] for o in jac.offsets_b], dtype=np.int64)
-        b_dj = np.array([o[1] for o in jac.offsets_b], dtype=np.int64)
+        t = self._influence_table(self.settings.local_truncation or self.settings.truncation,
+                                  jac.offsets_b)
         n = self.n
         indptr, indices, data, e_loc = kernels.local_truncated_matrix(
-            np.ascontiguousarray(cells, dtype=np.int64), nt, nph, box_di, box_dj, order,
-            np.ascontiguousarray(k_os), np.ascontiguousarray(k_o),
-            jac.a_st.reshape(len(reynolds.OFFSETS_5), n), a_box,
-            jac.b_st.reshape(len(jac.offsets_b), n), b_di, b_dj, s_l, float(s_h), rey, cav,
-            con, coupled, self.normals_flat)
+            np.ascontiguousarray(cells, dtype=np.int64), nt, nph, t["box_di"], t["box_dj"],
+            t["order"], t["k_os"], t["k_o"], jac.a_st.reshape(len(reynolds.OFFSETS_5), n),
+            t["a_box"], jac.b_st.reshape(len(jac.offsets_b), n), t["b_di"], t["b_dj"], s_l,
+            float(s_h), rey, cav, con, coupled, self.normals_flat)
         k = len(cells)
         return sp.csr_matrix((data, indices, indptr), shape=(k, k)), e_loc
 
-    def _influence_table(self, r, kind, box, offsets_b):
-        """K(o − s) for box offsets o and B's offsets s, and K(o) (cached per radius)."""
+    def _influence_table(self, r: int, offsets_b: tuple) -> dict:
+        """The truncation stencil of radius ``r`` (``settings.truncation_shape``) and what the
+        preconditioner matrices need of it, made once per radius, shape and B stencil:
+        ``box`` (its offsets o), ``k_os`` = K(o − s) for B's offsets s, ``k_o`` = K(o), and
+        for the compiled local assembly the offsets as arrays, the box slots in column order
+        and the box slot of each of A's offsets."""
+        kind = self.settings.truncation_shape
         key = (r, kind, offsets_b)
         table = self._tables.get(key)
         if table is None:
             nt, nph = self.grid.shape
+            box = (reynolds.diamond_offsets if kind == "diamond" else reynolds.box_offsets)(r)
             k_os = np.array([[self.kernel[nt - 1 + oi - si, nph - 1 + oj - sj]
                               for (si, sj) in offsets_b] for (oi, oj) in box])
-            table = self._tables[key] = (key, k_os, self._kernel_at(box))
+            box_di = np.array([o[0] for o in box], dtype=np.int64)
+            box_dj = np.array([o[1] for o in box], dtype=np.int64)
+            table = self._tables[key] = dict(
+                box=box, k_os=k_os, k_o=self._kernel_at(box), box_di=box_di, box_dj=box_dj,
+                order=np.argsort(box_di * nph + box_dj, kind="stable"),
+                a_box=np.array([box.index(o) for o in reynolds.OFFSETS_5], dtype=np.int64),
+                b_di=np.array([o[0] for o in offsets_b], dtype=np.int64),
+                b_dj=np.array([o[1] for o in offsets_b], dtype=np.int64))
         return table
 
     def _local_matrix_plain(self, jac, coupled, s_l, s_h, rey, cav, con, cells):
         """:meth:`_local_matrix` in numpy (the definition the compiled kernel replaces)."""
-        r = self.settings.local_truncation or self.settings.truncation
         nt, nph = self.grid.shape
-        kind = self.settings.truncation_shape
-        box = (reynolds.diamond_offsets if kind == "diamond" else reynolds.box_offsets)(r)
-        _, k_os, k_o = self._influence_table(r, kind, box, jac.offsets_b)
+        t = self._influence_table(self.settings.local_truncation or self.settings.truncation,
+                                  jac.offsets_b)
+        box, k_os, k_o = t["box"], t["k_os"], t["k_o"]
         k = len(cells)
         nb = len(jac.offsets_b)
         rey_c, cav_c, con_c = rey[cells], cav[cells], con[cells]
@@ -1154,15 +1154,9 @@ class EHLSolver:
         # (the same entries as trunc_r(diag(−s_L rey)(A + diag(sel) B K) + …), built without
         # sparse products), stored CSR; SuperLU factorises its transpose (CSC of the same
         # arrays) and solves with trans="T".
-        r = self.settings.truncation
         shape = self.grid.shape
-        kind = self.settings.truncation_shape
-        box = (reynolds.diamond_offsets if kind == "diamond" else reynolds.box_offsets)(r)
-        if self._box_kernel is None or self._box_kernel[0] != (r, kind, jac.offsets_b):
-            k_os = np.array([[self.kernel[shape[0] - 1 + oi - si, shape[1] - 1 + oj - sj]
-                              for (si, sj) in jac.offsets_b] for (oi, oj) in box])
-            self._box_kernel = ((r, kind, jac.offsets_b), k_os, self._kernel_at(box))
-        _, k_os, k_o = self._box_kernel
+        t = self._influence_table(self.settings.truncation, jac.offsets_b)
+        box, k_os, k_o = t["box"], t["k_os"], t["k_o"]
         sel = (rey & coupled).reshape(shape)
         nb = len(jac.offsets_b)
         coef = (k_os @ (jac.b_st * sel).reshape(nb, -1)).reshape(len(box), *shape)
