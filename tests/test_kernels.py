@@ -117,6 +117,11 @@ def test_reynolds_rows_equal_the_csr_product(scheme):
     ref = np.where(rey, -s_l * (jac.a @ dp.ravel() + jac.b @ dh.ravel()),
                    np.where(cav, dp.ravel(), 0.37 * dh.ravel()))
     np.testing.assert_array_equal(out, ref)
+    # a local step's product: the rows of some cells only, in their order, the same bits
+    cells = np.sort(rng.choice(n, 40, replace=False))
+    part = np.full(len(cells), np.nan)
+    jac.rows(dp, dh, s_l, 0.37, rey, cav, part, cells)
+    np.testing.assert_array_equal(part, ref[cells])
 
 
 def test_cross_film_terms_equal_the_solver_numpy_path():
@@ -163,9 +168,10 @@ def test_a_cycle_with_the_kernels_equals_one_with_the_plain_forms(monkeypatch, s
     m, *fast = run()
     assert m.solver.film_terms is not None  # the paper's fluid is a Cross fluid
 
-    def rows_csr(self, dp, dh, s_l, s_h, rey, cav, out):
-        out[:] = np.where(rey, -s_l * (self.a @ dp.ravel() + self.b @ dh.ravel()),
-                          np.where(cav, dp.ravel(), s_h * dh.ravel()))
+    def rows_csr(self, dp, dh, s_l, s_h, rey, cav, out, cells=None):
+        rows = np.where(rey, -s_l * (self.a @ dp.ravel() + self.b @ dh.ravel()),
+                        np.where(cav, dp.ravel(), s_h * dh.ravel()))
+        out[:] = rows if cells is None else rows[cells]
 
     monkeypatch.setattr(reynolds, "residual", reynolds.residual_plain)
     monkeypatch.setattr(reynolds, "jacobian_stencils", reynolds.jacobian_stencils_plain)

@@ -288,7 +288,8 @@ def _release_freed_memory() -> None:
 _MALLOC_TRIM = None
 
 
-_LU_PANEL_SIZE = 4  # SuperLU's panel width (columns); see _Preconditioner
+# SuperLU's panel width (columns) and supernode relaxation (columns); see _Preconditioner
+_LU_OPTIONS = dict(panel_size=1, relax=1)
 
 
 class _Preconditioner:
@@ -299,10 +300,12 @@ class _Preconditioner:
         # the CSR arrays of M are the CSC arrays of Mᵀ: factorise Mᵀ, solve with trans="T"
         mt = sp.csc_matrix((m_pp.data, m_pp.indices, m_pp.indptr), shape=m_pp.shape[::-1])
         # minimum degree on Mᵀ + M: the pattern is structurally symmetric; 40 % less fill than
-        # COLAMD at 128² (measured), so cheaper factorisations and solves. A SuperLU panel of
-        # 4 columns instead of the default: the same factors (to rounding), factorised 12 %
-        # (64²), 17 % (128²) and 22 % (256²) faster (session 7, NOTES.md)
-        self.lu = spla.splu(mt, permc_spec="MMD_AT_PLUS_A", panel_size=_LU_PANEL_SIZE)
+        # COLAMD at 128² (measured), so cheaper factorisations and solves. No relaxed
+        # supernodes (relax 1, panel 1, against SuperLU's 20 and 10): the same fill and factors
+        # (to rounding) without the explicit zeros that padded supernodes carry, factorised
+        # 25–35 % (global) and 50–70 % (local steps) faster and solved 20–60 % faster at
+        # 128²–256² (session 20, NOTES.md)
+        self.lu = spla.splu(mt, permc_spec="MMD_AT_PLUS_A", **_LU_OPTIONS)
         self.m_pp = m_pp  # kept: what the factorisation is rebuilt from (EHLSolver.restore)
         self.e_cols = e_cols
         self.g_rows = g_rows
@@ -604,11 +607,12 @@ class EHLSolver:
 
             # exact Jacobian-vector product: its pressure rows into ``out`` (also what a local
             # step's product restricts), then the load rows
-            def matvec_rows(dp, de, out, jac_=jac, s_l=s_l, rey=rey, cav=cav, nrm=nrm,
-                            s_h=s_h):
+            def matvec_rows(dp, de, out, cells=None, jac_=jac, s_l=s_l, rey=rey, cav=cav,
+                            nrm=nrm, s_h=s_h):
                 dh = self.deform(dp.reshape(shape)).ravel() - de @ nrm
-                # where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh)), compiled
-                jac_.rows(dp.reshape(shape), dh.reshape(shape), s_l, s_h, rey, cav, out)
+                # where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh)), compiled; with
+                # ``cells`` only those rows (out[q]: row cells[q])
+                jac_.rows(dp.reshape(shape), dh.reshape(shape), s_l, s_h, rey, cav, out, cells)
 
             def matvec(x):
                 nonlocal matvecs
@@ -769,13 +773,15 @@ class EHLSolver:
         area_loc = self.area_n[:, cells]
         count = [0]
         dp = np.zeros(n)
-        rows = np.empty(n)
+        cells_c = np.ascontiguousarray(cells, dtype=np.int64)
 
         def matvec(x):
             count[0] += 1
             dp[cells] = x[:k]  # zero elsewhere, always
-            matvec_rows(dp, x[k:], rows)
-            return np.concatenate([rows[cells], area_loc @ x[:k]])
+            out = np.empty(k + 3)
+            matvec_rows(dp, x[k:], out[:k], cells_c)  # the rows of ``cells`` only
+            out[k:] = area_loc @ x[:k]
+            return out
 
         sol = krylov.gmres(matvec, np.concatenate([rhs[:n][cells], rhs[n:]]), pc.solve,
                            rtol=rtol, restart=60, maxiter=self.settings.gmres_maxiter)
@@ -1200,11 +1206,16 @@ class _Jacobian:
         return (np.ascontiguousarray(self.a_st[a_o[0]]), a_o[1], a_o[2],
                 np.ascontiguousarray(self.b_st[b_o[0]]), b_o[1], b_o[2])
 
-    def rows(self, dp, dh, s_l, s_h, rey, cav, out) -> None:
+    def rows(self, dp, dh, s_l, s_h, rey, cav, out, cells=None) -> None:
         """``out = where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh))`` (flat rows; ``dp``
         and ``dh`` on the mesh), summed as ``A @ dp + B @ dh`` with the CSR matrices would
-        (bit for bit: :func:`.kernels.reynolds_rows`)."""
-        kernels.reynolds_rows(*self._by_column, dp, dh, s_l, float(s_h), rey, cav, out)
+        (bit for bit: :func:`.kernels.reynolds_rows`); with ``cells`` (flat indices) only
+        those rows, ``out[q]`` being row ``cells[q]`` (:func:`.kernels.reynolds_rows_at`)."""
+        if cells is None:
+            kernels.reynolds_rows(*self._by_column, dp, dh, s_l, float(s_h), rey, cav, out)
+        else:
+            kernels.reynolds_rows_at(cells, *self._by_column, dp, dh, s_l, float(s_h), rey,
+                                     cav, out)
 
 
 @functools.cache

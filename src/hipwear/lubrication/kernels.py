@@ -353,6 +353,38 @@ def reynolds_rows(a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h, rey, cav
 
 
 @njit(cache=True)
+def reynolds_rows_at(cells, a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h, rey, cav,
+                     out):
+    """:func:`reynolds_rows` on the rows ``cells`` (flat indices) only, ``out[q]`` being row
+    ``cells[q]``: the same operations, bit for bit (a local Newton step's product). The row
+    is written out again, not shared with :func:`reynolds_rows` through a helper: numba did
+    not inline one, and the whole-mesh kernel ran 10× slower (measured, session 20)."""
+    nt, nph = dp.shape
+    for q in range(cells.size):
+        r = cells[q]
+        i = r // nph
+        j = r - i * nph
+        if rey[r]:
+            sa = 0.0
+            for k in range(a_di.size):
+                ii = i + a_di[k]
+                jj = j + a_dj[k]
+                if 0 <= ii < nt and 0 <= jj < nph:
+                    sa += a_st[k, i, j] * dp[ii, jj]
+            sb = 0.0
+            for k in range(b_di.size):
+                ii = i + b_di[k]
+                jj = j + b_dj[k]
+                if 0 <= ii < nt and 0 <= jj < nph:
+                    sb += b_st[k, i, j] * dh[ii, jj]
+            out[q] = -s_l[r] * (sa + sb)
+        elif cav[r]:
+            out[q] = dp[i, j]
+        else:
+            out[q] = s_h * dh[i, j]
+
+
+@njit(cache=True)
 def film_terms_cross(h, speed, h_floor, eta_zero, eta_inf, alpha, beta, d_rest):
     """ε = h³/η, dε/dh and η for a Cross fluid with γ̇ = |v|/h (Eq. 14–15), the film floored
     at ``h_floor``: :meth:`.ehl.EHLSolver._eps` with :func:`hipwear.rheology.cross` and
