@@ -217,6 +217,22 @@ def test_local_newton_steps_change_cost_not_solution(periodic):
     assert np.array_equal(fallback.matvecs, plain.matvecs)
 
 
+@pytest.mark.parametrize("r", [1, 2, 3])
+def test_the_local_cells_grow_as_a_repeated_3x3_dilation(r):
+    """ehl._dilate (the halo of a local Newton step) is ndimage.binary_dilation with a 3×3
+    structure applied r times, without wrapping, at the edges too."""
+    from scipy import ndimage
+
+    from hipwear.lubrication.ehl import _dilate
+
+    rng = np.random.default_rng(r)
+    mask = rng.random((17, 23)) < 0.03
+    mask[0, 5] = mask[16, 22] = mask[8, 0] = True  # on the edges and a corner
+    ref = ndimage.binary_dilation(mask, structure=np.ones((3, 3), bool), iterations=r)
+    np.testing.assert_array_equal(_dilate(mask, r), ref)
+    assert _dilate(mask, r).sum() > mask.sum()
+
+
 def test_local_newton_settings_are_checked_by_name():
     from hipwear.lubrication.ehl import SolverSettings
 

@@ -43,7 +43,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy import ndimage
 
 from .. import krylov
 from .._blas import one_blas_thread
@@ -260,6 +259,21 @@ def _cycling(history: list[float], period_max: int = 4, repeats: int = 4) -> boo
         if np.allclose(tail, ref, rtol=1e-6) and tail.min() > 0:
             return True
     return False
+
+
+def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
+    """``mask`` grown by ``r`` cells in θ, φ and diagonally (the box of radius r; no wrap):
+    ``ndimage.binary_dilation`` with a 3×3 structure ``r`` times, by separable shifted ORs
+    (0.5 ms against ≈ 30 µs at 128²; the same cells, tests/test_cycle.py)."""
+    out = mask.copy()
+    for s in range(1, r + 1):
+        out[s:] |= mask[:-s]
+        out[:-s] |= mask[s:]
+    rows = out.copy()
+    for s in range(1, r + 1):
+        out[:, s:] |= rows[:, :-s]
+        out[:, :-s] |= rows[:, s:]
+    return out
 
 
 def _release_freed_memory() -> None:
@@ -753,8 +767,7 @@ class EHLSolver:
         shape = self.grid.shape
         mask = (np.abs(phi) > st.local_threshold * st.pressure_tolerance * p_ref).reshape(shape)
         if st.local_halo > 0:
-            mask = ndimage.binary_dilation(mask, structure=np.ones((3, 3), bool),
-                                           iterations=st.local_halo)
+            mask = _dilate(mask, st.local_halo)
         cells = np.flatnonzero(mask.ravel())
         if len(cells) == 0 or len(cells) > st.local_max_fraction * self.n:
             return None
