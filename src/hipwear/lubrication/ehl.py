@@ -264,7 +264,7 @@ def _cycling(history: list[float], period_max: int = 4, repeats: int = 4) -> boo
 def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
     """``mask`` grown by ``r`` cells in θ, φ and diagonally (the box of radius r; no wrap):
     ``ndimage.binary_dilation`` with a 3×3 structure ``r`` times, by separable shifted ORs
-    (0.5 ms against ≈ 30 µs at 128²; the same cells, tests/test_cycle.py)."""
+    (16 µs against 0.28 ms at 128²; the same cells, tests/test_cycle.py)."""
     out = mask.copy()
     for s in range(1, r + 1):
         out[s:] |= mask[:-s]
@@ -315,10 +315,11 @@ class _Preconditioner:
         mt = sp.csc_matrix((m_pp.data, m_pp.indices, m_pp.indptr), shape=m_pp.shape[::-1])
         # minimum degree on Mᵀ + M: the pattern is structurally symmetric; 40 % less fill than
         # COLAMD at 128² (measured), so cheaper factorisations and solves. No relaxed
-        # supernodes (relax 1, panel 1, against SuperLU's 20 and 10): the same fill and factors
-        # (to rounding) without the explicit zeros that padded supernodes carry, factorised
-        # 25–35 % (global) and 50–70 % (local steps) faster and solved 20–60 % faster at
-        # 128²–256² (session 20, NOTES.md)
+        # supernodes (relax 1, against SuperLU's 10) and a 1-column panel (session 7 chose 4;
+        # SuperLU's default is 20): the same fill and factors (to rounding) without the
+        # explicit zeros that padded supernodes carry. Against session 7's choice, the
+        # whole-mesh matrices factorise 16–22 % and solve 11–13 % faster at 128²–256², a local
+        # step's 37–52 % and 30–41 % (session 20, NOTES.md)
         self.lu = spla.splu(mt, permc_spec="MMD_AT_PLUS_A", **_LU_OPTIONS)
         self.m_pp = m_pp  # kept: what the factorisation is rebuilt from (EHLSolver.restore)
         self.e_cols = e_cols
