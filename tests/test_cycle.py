@@ -182,7 +182,9 @@ def test_local_newton_steps_change_cost_not_solution(periodic):
     steps are taken, every step meets the same tolerances (run_cycle raises otherwise), and
     the films agree with the global solve's to the solver's conditioned image (1.2e-4
     measured, at two cells of 24 and 74 nm next to the boundary film; bounded at 2e-4, five
-    times below the periodicity tolerance). Cells over ``local_max_fraction`` of the mesh send the
+    times below the periodicity tolerance). No local step stalls on this mesh, so
+    ``local_stalls`` does not show here (NOTES.md, session 20). Cells over
+    ``local_max_fraction`` of the mesh send the
     step back to the global solve: then the cycle is the global one bit for bit. (Fewer
     Krylov products show on finer meshes, where the residual sits on a small part of the
     mesh: benchmarks, NOTES.md session 19; here the contact is a third of the mesh.)"""
@@ -239,6 +241,7 @@ def test_local_newton_settings_are_checked_by_name():
     for kw, match in ((dict(local_threshold=-1.0), "local_threshold = -1.0"),
                       (dict(local_halo=-1), "local_halo = -1"),
                       (dict(local_from=0), "local_from = 0"),
+                      (dict(local_stalls=0), r"local_stalls = 0; must be an integer ≥ 1"),
                       (dict(local_max_fraction=0.0), r"local_max_fraction = 0.0; must be in")):
         with pytest.raises(ValueError, match=match):
             SolverSettings(**kw)

@@ -149,17 +149,21 @@ class SolverSettings:
     # GMRES with the truncated preconditioner (radius ``local_truncation``, 0: ``truncation``)
     # of that iterate factorised afresh on those cells. The step's tolerances and convergence
     # test are unchanged (the whole mesh). Where the cells are more than
-    # ``local_max_fraction`` of the mesh, a local GMRES fails, or a local step does not halve
-    # the residual, the step goes on globally with the stored preconditioner. 0 turns this
-    # off. Why: a carried factorisation loses the active set, not the values (session 17), and
-    # the residual of a warm-started step sits on a few thousand cells (the loaded contact).
-    # Measured (NOTES.md, session 19): later 128² wear updates −27 % deformations, the 256²
-    # ones −14 % and nearly no global factorisations
+    # ``local_max_fraction`` of the mesh or a local GMRES fails, that Newton iteration is
+    # global, with the stored preconditioner; after ``local_stalls`` local steps that did not
+    # halve the residual, the rest of the step is. ``local_threshold`` 0 turns this off. Why:
+    # a carried factorisation loses the active set, not the values (session 17), and the
+    # residual of a warm-started step sits on a few thousand cells (the loaded contact).
+    # Measured (NOTES.md): later 128² wear updates −27 % deformations, the 256² ones −14 % and
+    # nearly no global factorisations (session 19, one stall allowed); three stalls instead of
+    # one, later 256² updates −15 % more (session 20: a global Newton iteration there needs
+    # ≈ 16 GMRES iterations, a local one ≈ 5)
     local_threshold: float = 0.01
     local_halo: int = 1
     local_from: int = 1
     local_truncation: int = 1
     local_max_fraction: float = 0.3
+    local_stalls: int = 3
 
     def __post_init__(self):
         if self.couette_scheme not in (1, 2):
@@ -188,6 +192,9 @@ class SolverSettings:
         if not (isinstance(self.local_from, int) and self.local_from >= 1):
             raise ValueError(f"solver: local_from = {self.local_from!r}; must be an integer "
                              f"≥ 1 (Newton iterations)")
+        if not (isinstance(self.local_stalls, int) and self.local_stalls >= 1):
+            raise ValueError(f"solver: local_stalls = {self.local_stalls!r}; must be an integer "
+                             f"≥ 1 (local steps that did not halve the residual)")
         if not (0 < self.local_max_fraction <= 1):
             raise ValueError(f"solver: local_max_fraction = {self.local_max_fraction!r}; must "
                              f"be in (0, 1]")
@@ -586,6 +593,7 @@ class EHLSolver:
         it = 0
         converged = False
         local_ok = True
+        stalls = 0
         local_steps = 0
         m_best = math.inf
         watchdog = 3
@@ -681,7 +689,10 @@ class EHLSolver:
             p_ref = max(p_ref, float(p.max()))
             if cells is not None and (float(np.abs(ev_new["phi"]).max()) / p_ref
                                       > 0.5 * res_before):
-                local_ok = False  # a local step that stalls: the rest of the step is global
+                # a local step that stalls: after ``local_stalls`` of them the rest of the
+                # step is global
+                stalls += 1
+                local_ok = stalls < st.local_stalls
             # converged already with the scales of the iterate before (they differ by the last
             # Newton step): stop here, the Jacobian at this iterate would go unused
             res_p = float(np.abs(ev_new["phi"]).max()) / p_ref
