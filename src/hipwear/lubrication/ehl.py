@@ -155,15 +155,16 @@ class SolverSettings:
     # a carried factorisation loses the active set, not the values (session 17), and the
     # residual of a warm-started step sits on a few thousand cells (the loaded contact).
     # Measured (NOTES.md): later 128² wear updates −27 % deformations, the 256² ones −14 % and
-    # nearly no global factorisations (session 19, one stall allowed); three stalls instead of
-    # one, later 256² updates −15 % more (session 20: a global Newton iteration there needs
-    # ≈ 16 GMRES iterations, a local one ≈ 5)
+    # nearly no global factorisations (session 19). ``local_stalls`` 3 instead of 1 made later
+    # 256² updates 15 % cheaper (a global Newton iteration there needs ≈ 16 GMRES iterations,
+    # a local one ≈ 5) but the whole 128² run 4 % dearer (running in +27 %): not the default
+    # (session 20)
     local_threshold: float = 0.01
     local_halo: int = 1
     local_from: int = 1
     local_truncation: int = 1
     local_max_fraction: float = 0.3
-    local_stalls: int = 3
+    local_stalls: int = 1
 
     def __post_init__(self):
         if self.couette_scheme not in (1, 2):
