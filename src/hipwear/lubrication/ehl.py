@@ -178,30 +178,23 @@ class SolverSettings:
         if not (self.refresh_growth == 0 or self.refresh_growth >= 1):
             raise ValueError(f"solver: refresh_growth = {self.refresh_growth!r}; must be 0 "
                              f"(off) or ≥ 1")
-        if not (isinstance(self.refresh_min, int) and self.refresh_min >= 1):
-            raise ValueError(f"solver: refresh_min = {self.refresh_min!r}; must be an integer "
-                             f"≥ 1 (GMRES iterations)")
         if not (self.local_threshold >= 0 and math.isfinite(self.local_threshold)):
             raise ValueError(f"solver: local_threshold = {self.local_threshold!r}; must be a "
                              f"finite number ≥ 0 (0: no local Newton steps)")
-        if not (isinstance(self.local_halo, int) and self.local_halo >= 0):
-            raise ValueError(f"solver: local_halo = {self.local_halo!r}; must be an integer "
-                             f"≥ 0 (cells)")
-        if not (isinstance(self.local_truncation, int) and self.local_truncation >= 0):
-            raise ValueError(f"solver: local_truncation = {self.local_truncation!r}; must be "
-                             f"an integer ≥ 0 (cells; 0: truncation)")
-        if not (isinstance(self.local_from, int) and self.local_from >= 1):
-            raise ValueError(f"solver: local_from = {self.local_from!r}; must be an integer "
-                             f"≥ 1 (Newton iterations)")
-        if not (isinstance(self.local_stalls, int) and self.local_stalls >= 1):
-            raise ValueError(f"solver: local_stalls = {self.local_stalls!r}; must be an integer "
-                             f"≥ 1 (local steps that did not halve the residual)")
         if not (0 < self.local_max_fraction <= 1):
             raise ValueError(f"solver: local_max_fraction = {self.local_max_fraction!r}; must "
                              f"be in (0, 1]")
-        if not (isinstance(self.truncation, int) and self.truncation >= 1):
-            raise ValueError(f"solver: truncation = {self.truncation!r}; must be an integer "
-                             f"≥ 1 (cells)")
+        # the integer settings: (name, least value, what it counts)
+        for name, least, unit in (
+                ("refresh_min", 1, "GMRES iterations"), ("local_halo", 0, "cells"),
+                ("local_truncation", 0, "cells; 0: truncation"),
+                ("local_from", 1, "Newton iterations"),
+                ("local_stalls", 1, "local steps that did not halve the residual"),
+                ("truncation", 1, "cells")):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= least):
+                raise ValueError(f"solver: {name} = {value!r}; must be an integer ≥ {least} "
+                                 f"({unit})")
 
 
 def truncation_for(shape: tuple[int, int]) -> int:

@@ -357,8 +357,9 @@ def reynolds_rows_at(cells, a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h
                      out):
     """:func:`reynolds_rows` on the rows ``cells`` (flat indices) only, ``out[q]`` being row
     ``cells[q]``: the same operations, bit for bit (a local Newton step's product). The row
-    is written out again, not shared with :func:`reynolds_rows` through a helper: numba did
-    not inline one, and the whole-mesh kernel ran 10× slower (measured, session 20)."""
+    is written out again, not shared with :func:`reynolds_rows` through a helper: with one
+    (also with ``inline="always"``) the whole-mesh kernel ran 8–10× slower (measured,
+    session 20)."""
     nt, nph = dp.shape
     for q in range(cells.size):
         r = cells[q]
