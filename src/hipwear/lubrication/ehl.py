@@ -150,21 +150,28 @@ class SolverSettings:
     # of that iterate factorised afresh on those cells. The step's tolerances and convergence
     # test are unchanged (the whole mesh). Where the cells are more than
     # ``local_max_fraction`` of the mesh or a local GMRES fails, that Newton iteration is
-    # global, with the stored preconditioner; after ``local_stalls`` local steps that did not
-    # halve the residual, the rest of the step is. ``local_threshold`` 0 turns this off. Why:
-    # a carried factorisation loses the active set, not the values (session 17), and the
-    # residual of a warm-started step sits on a few thousand cells (the loaded contact).
-    # Measured (NOTES.md): later 128² wear updates −27 % deformations, the 256² ones −14 % and
-    # nearly no global factorisations (session 19). ``local_stalls`` 3 instead of 1 made later
-    # 256² updates 15 % cheaper (a global Newton iteration there needs ≈ 16 GMRES iterations,
-    # a local one ≈ 5) but the whole 128² run 4 % dearer (running in +27 %): not the default
-    # (session 20)
+    # global, with the stored preconditioner. A local step that does not halve the residual
+    # (a stall) makes the next Newton iteration global (``local_stall_mode`` "next", the
+    # default since session 21) or, with "rest", after ``local_stalls`` stalls the rest of the
+    # step (sessions 19–20). ``local_threshold`` 0 turns this off. Why: a carried
+    # factorisation loses the active set, not the values (session 17), and the residual of a
+    # warm-started step sits on a few thousand cells (the loaded contact). Measured
+    # (NOTES.md): later 128² wear updates −27 % deformations, the 256² ones −14 % and nearly
+    # no global factorisations (session 19). Session 21: a local step's pressure correction
+    # is not small at the edge of a one-cell halo, so the first ring outside its cells takes
+    # the residual it removed (25–360 Pa against 0.3–4 Pa inside, 128²). Three cells of halo
+    # end most of those stalls, but on the 24² test cycle one such step ended 3.7e-4 (film)
+    # from a tight solve, 18× the tolerance's usual image: not the default. Near convergence
+    # a step's residual can crawl, a squeeze-film pressure front of tens of Pa entering the
+    # cavitated zone one cell per Newton iteration; with "next" those iterations are local
+    # again, not global at 256² prices
     local_threshold: float = 0.01
     local_halo: int = 1
     local_from: int = 1
     local_truncation: int = 1
     local_max_fraction: float = 0.3
     local_stalls: int = 1
+    local_stall_mode: str = "next"
 
     def __post_init__(self):
         if self.couette_scheme not in (1, 2):
@@ -181,6 +188,9 @@ class SolverSettings:
         if not (self.local_threshold >= 0 and math.isfinite(self.local_threshold)):
             raise ValueError(f"solver: local_threshold = {self.local_threshold!r}; must be a "
                              f"finite number ≥ 0 (0: no local Newton steps)")
+        if self.local_stall_mode not in ("next", "rest"):
+            raise ValueError(f"solver: local_stall_mode = {self.local_stall_mode!r}; allowed: "
+                             f"'next', 'rest'")
         if not (0 < self.local_max_fraction <= 1):
             raise ValueError(f"solver: local_max_fraction = {self.local_max_fraction!r}; must "
                              f"be in (0, 1]")
@@ -199,8 +209,8 @@ class SolverSettings:
 
 def truncation_for(shape: tuple[int, int]) -> int:
     """The truncation radius of the preconditioner's influence stencil for a mesh of
-    ``shape = (nθ, nφ)`` cells: one cell per 128 cells of the shorter direction, at least one,
-    so that the stencil reaches about the same distance on the sphere on every mesh.
+    ``shape = (nθ, nφ)`` cells: one cell per 256 cells of the shorter direction, at least one
+    (one per 128 in sessions 15–20).
 
     Measured on the paper's joint (``benchmarks/bench_truncation.py``, session 15): the
     first periodic cycle from the coarse start, then a warm cycle after a 1 nm surface
@@ -208,10 +218,13 @@ def truncation_for(shape: tuple[int, int]) -> int:
     against 4.89) and its cycles cost the same within the noise. At 256², radius 2 needs
     fewer (8.65 against 11.58): the warm cycle takes 27.1 against 32.7 s and the first cycle
     238 against 263 s, with 20 % more factor entries. Radius 3 at 256² saves no more (8.42
-    products). At 64², radii 1–4 need the same. Whole 256² wear updates are the same at
-    radius 1 and 2 within 2.4 % (``benchmarks/results/checkpoint_update.txt``).
+    products). At 64², radii 1–4 need the same. Since local Newton steps (session 19) the
+    stored preconditioner serves only the global iterations, and at 256² radius 1 is the
+    cheaper one: later wear updates 12–21 % faster with radius 1 and the session-21 stall
+    rules, alternating (updates 13–15, three runs), a running-in update the same (NOTES.md,
+    session 21). Meshes above 256² were not measured; they keep a radius that grows.
     """
-    return max(1, min(int(shape[0]), int(shape[1])) // 128)
+    return max(1, min(int(shape[0]), int(shape[1])) // 256)
 
 
 @dataclass(frozen=True, eq=False)
@@ -587,6 +600,7 @@ class EHLSolver:
         it = 0
         converged = False
         local_ok = True
+        skip_local = False  # the iteration after a stalled local step is global
         stalls = 0
         local_steps = 0
         m_best = math.inf
@@ -641,7 +655,8 @@ class EHLSolver:
 
             rhs = -np.concatenate([phi, ev["load"]])
             cells = None
-            if (st.local_threshold > 0 and local_ok and it >= st.local_from and not dry
+            if (st.local_threshold > 0 and local_ok and not skip_local and it >= st.local_from
+                    and not dry
                     and st.preconditioner == "truncated"):
                 cells = self._local_cells(phi, p_ref)
             if cells is not None:
@@ -681,12 +696,16 @@ class EHLSolver:
                 watchdog = 3
             p, e = p_new, e_new
             p_ref = max(p_ref, float(p.max()))
+            skip_local = False
             if cells is not None and (float(np.abs(ev_new["phi"]).max()) / p_ref
                                       > 0.5 * res_before):
-                # a local step that stalls: after ``local_stalls`` of them the rest of the
-                # step is global
+                # a local step that stalls: the next Newton iteration is global ("next"), or
+                # after ``local_stalls`` of them the rest of the step is ("rest")
                 stalls += 1
-                local_ok = stalls < st.local_stalls
+                if st.local_stall_mode == "next":
+                    skip_local = True
+                else:
+                    local_ok = stalls < st.local_stalls
             # converged already with the scales of the iterate before (they differ by the last
             # Newton step): stop here, the Jacobian at this iterate would go unused
             res_p = float(np.abs(ev_new["phi"]).max()) / p_ref
