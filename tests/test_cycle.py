@@ -182,8 +182,9 @@ def test_local_newton_steps_change_cost_not_solution(periodic):
     steps are taken, every step meets the same tolerances (run_cycle raises otherwise), and
     the films agree with the global solve's to the solver's conditioned image (1.2e-4
     measured, at two cells of 24 and 74 nm next to the boundary film; bounded at 2e-4, five
-    times below the periodicity tolerance). No local step stalls on this mesh, so
-    ``local_stalls`` (an option since session 20, NOTES.md) does not show here. Cells over
+    times below the periodicity tolerance). No local step stalls on this mesh, so the stall
+    rule (``local_stall_mode``, ``local_stalls``; NOTES.md) does not show here: the cycle is
+    bit for bit the same under both modes (checked in session 21). Cells over
     ``local_max_fraction`` of the mesh send the
     step back to the global solve: then the cycle is the global one bit for bit. (Fewer
     Krylov products show on finer meshes, where the residual sits on a small part of the

@@ -220,9 +220,10 @@ def truncation_for(shape: tuple[int, int]) -> int:
     238 against 263 s, with 20 % more factor entries. Radius 3 at 256² saves no more (8.42
     products). At 64², radii 1–4 need the same. Since local Newton steps (session 19) the
     stored preconditioner serves only the global iterations, and at 256² radius 1 is the
-    cheaper one: later wear updates 12–21 % faster with radius 1 and the session-21 stall
-    rules, alternating (updates 13–15, three runs), a running-in update the same (NOTES.md,
-    session 21). Meshes above 256² were not measured; they keep a radius that grows.
+    cheaper one: later wear updates (13–15, alternating) 15 % faster with radius 1 and the
+    "next" stall rule, 12–21 % in three runs with radius 1 and three stalls; a running-in
+    update the same (NOTES.md, session 21). Meshes above 256² were not measured; they keep a
+    radius that grows.
     """
     return max(1, min(int(shape[0]), int(shape[1])) // 256)
 
@@ -655,9 +656,8 @@ class EHLSolver:
 
             rhs = -np.concatenate([phi, ev["load"]])
             cells = None
-            if (st.local_threshold > 0 and local_ok and not skip_local and it >= st.local_from
-                    and not dry
-                    and st.preconditioner == "truncated"):
+            if (st.local_threshold > 0 and local_ok and not skip_local and not dry
+                    and it >= st.local_from and st.preconditioner == "truncated"):
                 cells = self._local_cells(phi, p_ref)
             if cells is not None:
                 x, n_lin, n_mv = self._local_solve(cells, matvec_rows, jac, bk, s_l, s_h, rey,
