@@ -160,8 +160,8 @@ class SolverSettings:
     # no global factorisations (session 19). Session 21: a local step's pressure correction
     # is not small at the edge of a one-cell halo, so the first ring outside its cells takes
     # the residual it removed (25–360 Pa against 0.3–4 Pa inside, 128²). Three cells of halo
-    # end most of those stalls, but on the 24² test cycle one such step ended 3.7e-4 (film)
-    # from a tight solve, 18× the tolerance's usual image: not the default. Near convergence
+    # end most of those stalls but gained nothing at 256² and moved a 24² test cycle's film
+    # by 3.7e-4 within the tolerances (NOTES.md): not the default. Near convergence
     # a step's residual can crawl, a squeeze-film pressure front of tens of Pa entering the
     # cavitated zone one cell per Newton iteration; with "next" those iterations are local
     # again, not global at 256² prices
