@@ -464,19 +464,19 @@ def test_an_unknown_preconditioner_is_refused_by_name():
 
 
 def test_the_truncation_radius_grows_with_the_mesh(periodic):
-    # one cell per 256 of the shorter direction (ehl.truncation_for; one per 128 in sessions
-    # 15–20, measured in sessions 15 and 21): every mesh below 512² has radius 1
+    # one cell per 128 of the shorter direction (ehl.truncation_for, measured in session 15):
+    # every mesh below 256² keeps radius 1, so its results are unchanged
     from hipwear.config import override_scenario, preset
     from hipwear.lubrication.ehl import truncation_for
     from hipwear.model import solver_settings
 
-    assert [truncation_for((n, n)) for n in (8, 64, 128, 256, 511, 512, 768)] == \
-        [1, 1, 1, 1, 1, 2, 3]
-    assert truncation_for((1024, 256)) == 1
-    assert solver_settings(preset("paper")).truncation == 1  # 256²
+    assert [truncation_for((n, n)) for n in (8, 64, 128, 255, 256, 384, 512)] == \
+        [1, 1, 1, 1, 2, 3, 4]
+    assert truncation_for((512, 128)) == 1
+    assert solver_settings(preset("paper")).truncation == 2  # 256²
     quick = preset("quick")
     assert solver_settings(quick).truncation == 1
-    sc = override_scenario(quick, {"numerics.n_theta": 600, "numerics.n_phi": 520})
+    sc = override_scenario(quick, {"numerics.n_theta": 300, "numerics.n_phi": 260})
     assert solver_settings(sc).truncation == 2
     # a wider stencil changes only the Krylov path: the same steps to the solver's tolerance
     model, cyc = periodic

@@ -150,10 +150,10 @@ class SolverSettings:
     # of that iterate factorised afresh on those cells. The step's tolerances and convergence
     # test are unchanged (the whole mesh). Where the cells are more than
     # ``local_max_fraction`` of the mesh or a local GMRES fails, that Newton iteration is
-    # global, with the stored preconditioner. A local step that does not halve the residual
-    # (a stall) makes the next Newton iteration global (``local_stall_mode`` "next", the
-    # default since session 21) or, with "rest", after ``local_stalls`` stalls the rest of the
-    # step (sessions 19–20). ``local_threshold`` 0 turns this off. Why: a carried
+    # global, with the stored preconditioner. After ``local_stalls`` local steps that did not
+    # halve the residual (stalls), the rest of the step is global (``local_stall_mode``
+    # "rest", the default); with "next" (an option, session 21) a stall makes only the next
+    # Newton iteration global. ``local_threshold`` 0 turns this off. Why: a carried
     # factorisation loses the active set, not the values (session 17), and the residual of a
     # warm-started step sits on a few thousand cells (the loaded contact). Measured
     # (NOTES.md): later 128² wear updates −27 % deformations, the 256² ones −14 % and nearly
@@ -164,14 +164,17 @@ class SolverSettings:
     # by 3.7e-4 within the tolerances (NOTES.md): not the default. Near convergence
     # a step's residual can crawl, a squeeze-film pressure front of tens of Pa entering the
     # cavitated zone one cell per Newton iteration; with "next" those iterations are local
-    # again, not global at 256² prices
+    # again, not global at 256² prices. "next" with radius 1 at 256² made alternating later
+    # 256² updates 15 % cheaper, but a whole 256² run showed no gain in its counts (+3.6 %
+    # deformations, +13 % local factorisations): not the default until a same-day whole run
+    # of both decides (NOTES.md, session 21)
     local_threshold: float = 0.01
     local_halo: int = 1
     local_from: int = 1
     local_truncation: int = 1
     local_max_fraction: float = 0.3
     local_stalls: int = 1
-    local_stall_mode: str = "next"
+    local_stall_mode: str = "rest"
 
     def __post_init__(self):
         if self.couette_scheme not in (1, 2):
@@ -209,8 +212,8 @@ class SolverSettings:
 
 def truncation_for(shape: tuple[int, int]) -> int:
     """The truncation radius of the preconditioner's influence stencil for a mesh of
-    ``shape = (nθ, nφ)`` cells: one cell per 256 cells of the shorter direction, at least one
-    (one per 128 in sessions 15–20).
+    ``shape = (nθ, nφ)`` cells: one cell per 128 cells of the shorter direction, at least one,
+    so that the stencil reaches about the same distance on the sphere on every mesh.
 
     Measured on the paper's joint (``benchmarks/bench_truncation.py``, session 15): the
     first periodic cycle from the coarse start, then a warm cycle after a 1 nm surface
@@ -218,14 +221,12 @@ def truncation_for(shape: tuple[int, int]) -> int:
     against 4.89) and its cycles cost the same within the noise. At 256², radius 2 needs
     fewer (8.65 against 11.58): the warm cycle takes 27.1 against 32.7 s and the first cycle
     238 against 263 s, with 20 % more factor entries. Radius 3 at 256² saves no more (8.42
-    products). At 64², radii 1–4 need the same. Since local Newton steps (session 19) the
-    stored preconditioner serves only the global iterations, and at 256² radius 1 is the
-    cheaper one: later wear updates (13–15, alternating) 15 % faster with radius 1 and the
-    "next" stall rule, 12–21 % in three runs with radius 1 and three stalls; a running-in
-    update the same (NOTES.md, session 21). Meshes above 256² were not measured; they keep a
-    radius that grows.
+    products). At 64², radii 1–4 need the same. Whole 256² wear updates are the same at
+    radius 1 and 2 within 2.4 % (``benchmarks/results/checkpoint_update.txt``). With local
+    Newton steps, radius 1 at 256² and ``local_stall_mode="next"`` made alternating later
+    updates 15 % cheaper, but not a whole run (NOTES.md, session 21).
     """
-    return max(1, min(int(shape[0]), int(shape[1])) // 256)
+    return max(1, min(int(shape[0]), int(shape[1])) // 128)
 
 
 @dataclass(frozen=True, eq=False)
