@@ -220,6 +220,58 @@ def test_local_newton_steps_change_cost_not_solution(periodic):
     assert np.array_equal(fallback.matvecs, plain.matvecs)
 
 
+@pytest.mark.parametrize("mode", ["rest", "next"])
+def test_a_stalled_local_step_sends_the_rest_or_the_next_iteration_global(periodic, mode):
+    """SolverSettings.local_stall_mode: local steps made to stall (their correction replaced
+    by zero, so the residual cannot halve) are followed by global iterations; with "rest"
+    (local_stalls = 1) no local step comes after the first stall, with "next" local steps
+    resume after each global iteration. Either way the step meets the tolerances, and its
+    film agrees with a step solved globally to the tolerance's image (bound 2e-4 as above)."""
+    import dataclasses
+
+    from hipwear.lubrication.ehl import EHLSolver, StepInput
+
+    model, cyc = periodic
+    s = model.samples
+    solver = model.solver
+    original = solver.settings
+    k = 5
+    inp = StepInput(load=s.load[k], omega=s.omega[k], h_static=model.h_static() + 2e-9,
+                    h_old=cyc.h[k - 1], dt=s.dt)
+    calls = []
+    real_local, real_global = EHLSolver._local_solve, EHLSolver._global_solve
+
+    def zero_local(self, cells, *a, **kw):
+        calls.append("L")
+        x, its, mv = real_local(self, cells, *a, **kw)
+        return (None if x is None else np.zeros_like(x)), its, mv
+
+    def counted_global(self, *a, **kw):
+        calls.append("G")
+        return real_global(self, *a, **kw)
+
+    try:
+        solver.settings = dataclasses.replace(original, local_threshold=0.0)
+        solver.reset()
+        plain = solver.solve(inp, cyc.p[k], cyc.e[k])
+        solver.settings = dataclasses.replace(original, local_threshold=0.01,
+                                              local_max_fraction=1.0, local_stall_mode=mode)
+        solver.reset()
+        EHLSolver._local_solve, EHLSolver._global_solve = zero_local, counted_global
+        sol = solver.solve(inp, cyc.p[k], cyc.e[k])
+    finally:
+        EHLSolver._local_solve, EHLSolver._global_solve = real_local, real_global
+        solver.settings = original
+        solver.reset()
+    seq = "".join(calls)
+    assert seq.startswith("LG") and "G" in seq
+    if mode == "rest":
+        assert seq.count("L") == 1
+    else:
+        assert "LGL" in seq  # a local step again after the global one
+    np.testing.assert_allclose(sol.h, plain.h, rtol=2e-4)
+
+
 @pytest.mark.parametrize("r", [1, 2, 3])
 def test_the_local_cells_grow_as_a_repeated_3x3_dilation(r):
     """ehl._dilate (the halo of a local Newton step) is ndimage.binary_dilation with a 3×3
