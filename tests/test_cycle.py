@@ -264,7 +264,7 @@ def test_a_stalled_local_step_sends_the_rest_or_the_next_iteration_global(period
         solver.settings = original
         solver.reset()
     seq = "".join(calls)
-    assert seq.startswith("LG") and "G" in seq
+    assert seq.startswith("LG")
     if mode == "rest":
         assert seq.count("L") == 1
     else:

@@ -157,17 +157,9 @@ class SolverSettings:
     # factorisation loses the active set, not the values (session 17), and the residual of a
     # warm-started step sits on a few thousand cells (the loaded contact). Measured
     # (NOTES.md): later 128² wear updates −27 % deformations, the 256² ones −14 % and nearly
-    # no global factorisations (session 19). Session 21: a local step's pressure correction
-    # is not small at the edge of a one-cell halo, so the first ring outside its cells takes
-    # the residual it removed (25–360 Pa against 0.3–4 Pa inside, 128²). Three cells of halo
-    # end most of those stalls but gained nothing at 256² and moved a 24² test cycle's film
-    # by 3.7e-4 within the tolerances (NOTES.md): not the default. Near convergence
-    # a step's residual can crawl, a squeeze-film pressure front of tens of Pa entering the
-    # cavitated zone one cell per Newton iteration; with "next" those iterations are local
-    # again, not global at 256² prices. "next" with radius 1 at 256² made alternating later
-    # 256² updates 15 % cheaper, but a whole 256² run showed no gain in its counts (+3.6 %
-    # deformations, +13 % local factorisations): not the default until a same-day whole run
-    # of both decides (NOTES.md, session 21)
+    # no global factorisations (session 19). "next", and why local steps stall (the ring
+    # outside their cells, a squeeze-film front crawling near the tolerance), were measured
+    # in session 21: no whole-run gain, so an option (NOTES.md, solver decisions)
     local_threshold: float = 0.01
     local_halo: int = 1
     local_from: int = 1
