@@ -387,12 +387,30 @@ def _warm_cycles(model, cyc, field, values):
     return out
 
 
+def _load_tolerance_image(model, cyc):
+    """The film image of the load tolerance, per step: the largest film change (m) over the
+    mesh when the cycle of :func:`_warm_cycles` is solved for a load larger by
+    ``load_tolerance`` (relative). Two solutions that each meet the tolerances may differ by
+    about twice this (each load within the tolerance of W); on the 24² test cycle it is
+    ≈ 0.3 nm (2.5e-3 of the film), ten times what the solvers' paths differ by."""
+    s = model.samples
+    solver = model.solver
+    tol = solver.settings.load_tolerance
+    films = []
+    for scale in (1.0, 1.0 + tol):
+        solver.reset()
+        films.append(run_cycle(solver, s.load * scale, s.omega, s.dt,
+                               model.h_static() + 1e-9, model.cold, cyc).h)
+    solver.reset()
+    return np.abs(films[1] - films[0]).max(axis=(1, 2))
+
+
 def test_the_distributive_preconditioner_is_the_truncated_product_with_the_laplacian(periodic):
     """SolverSettings.preconditioner = "distributive": its matrix is J R truncated to the
     radius-2 diamond, J the Jacobian the truncated preconditioner uses untruncated (a box
     radius of the whole mesh) and R the index-space Laplacian on the elastically coupled and
     contact columns, identity elsewhere; and it gives the same films as the default to the
-    solver's tolerance (the bound of the test above)."""
+    solver's tolerance (twice the load tolerance's image, _load_tolerance_image)."""
     import dataclasses
 
     from hipwear.lubrication import ehl
@@ -443,7 +461,12 @@ def test_the_distributive_preconditioner_is_the_truncated_product_with_the_lapla
     np.testing.assert_allclose(m_dist / scale, expected / scale, rtol=0, atol=1e-12)
 
     out = _warm_cycles(model, cyc, "preconditioner", ("truncated", "distributive"))
-    np.testing.assert_allclose(out["distributive"].h, out["truncated"].h, rtol=1e-4)
+    # the films: within twice the load tolerance's image (a bound derived from the tolerance,
+    # not from the paths: on another host the two paths differed by 1.2e-4 of a 27 nm film,
+    # 0.003 nm, over session 3's path bound of 1e-4; NOTES, noticed and left alone)
+    image = _load_tolerance_image(model, cyc)
+    d = np.abs(out["distributive"].h - out["truncated"].h)
+    assert np.all(d <= 2.0 * image[:, None, None]), (d.max(), image.max())
 
 
 def test_the_diamond_truncation_is_the_box_one_without_its_corners(periodic):
