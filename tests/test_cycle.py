@@ -392,7 +392,7 @@ def _load_tolerance_image(model, cyc):
     mesh when the cycle of :func:`_warm_cycles` is solved for a load larger by
     ``load_tolerance`` (relative). Two solutions that each meet the tolerances may differ by
     about twice this (each load within the tolerance of W); on the 24² test cycle it is
-    ≈ 0.3 nm (2.5e-3 of the film), ten times what the solvers' paths differ by."""
+    ≈ 0.3 nm (2.5e-3 of the film), about 30 times what the solvers' paths differ by."""
     s = model.samples
     solver = model.solver
     tol = solver.settings.load_tolerance
@@ -463,7 +463,7 @@ def test_the_distributive_preconditioner_is_the_truncated_product_with_the_lapla
     out = _warm_cycles(model, cyc, "preconditioner", ("truncated", "distributive"))
     # the films: within twice the load tolerance's image (a bound derived from the tolerance,
     # not from the paths: on another host the two paths differed by 1.2e-4 of a 27 nm film,
-    # 0.003 nm, over session 3's path bound of 1e-4; NOTES, noticed and left alone)
+    # 0.003 nm, over the path bound of 1e-4 used before; NOTES, noticed and left alone)
     image = _load_tolerance_image(model, cyc)
     d = np.abs(out["distributive"].h - out["truncated"].h)
     assert np.all(d <= 2.0 * image[:, None, None]), (d.max(), image.max())
