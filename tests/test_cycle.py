@@ -387,22 +387,20 @@ def _warm_cycles(model, cyc, field, values):
     return out
 
 
-def _load_tolerance_image(model, cyc):
+def _load_tolerance_image(model, cyc, base):
     """The film image of the load tolerance, per step: the largest film change (m) over the
-    mesh when the cycle of :func:`_warm_cycles` is solved for a load larger by
-    ``load_tolerance`` (relative). Two solutions that each meet the tolerances may differ by
-    about twice this (each load within the tolerance of W); on the 24² test cycle it is
-    ≈ 0.3 nm (2.5e-3 of the film), about 30 times what the solvers' paths differ by."""
+    mesh when the cycle of :func:`_warm_cycles` (``base``: that cycle with the default
+    settings) is solved for a load larger by ``load_tolerance`` (relative). Two solutions
+    that each meet the tolerances may differ by about twice this (each load within the
+    tolerance of W); on the 24² test cycle it is ≈ 0.3 nm (2.5e-3 of the film), about 30
+    times what the solvers' paths differ by."""
     s = model.samples
     solver = model.solver
-    tol = solver.settings.load_tolerance
-    films = []
-    for scale in (1.0, 1.0 + tol):
-        solver.reset()
-        films.append(run_cycle(solver, s.load * scale, s.omega, s.dt,
-                               model.h_static() + 1e-9, model.cold, cyc).h)
     solver.reset()
-    return np.abs(films[1] - films[0]).max(axis=(1, 2))
+    raised = run_cycle(solver, s.load * (1.0 + solver.settings.load_tolerance), s.omega,
+                       s.dt, model.h_static() + 1e-9, model.cold, cyc)
+    solver.reset()
+    return np.abs(raised.h - base.h).max(axis=(1, 2))
 
 
 def test_the_distributive_preconditioner_is_the_truncated_product_with_the_laplacian(periodic):
@@ -464,7 +462,7 @@ def test_the_distributive_preconditioner_is_the_truncated_product_with_the_lapla
     # the films: within twice the load tolerance's image (a bound derived from the tolerance,
     # not from the paths: on another host the two paths differed by 1.2e-4 of a 27 nm film,
     # 0.003 nm, over the path bound of 1e-4 used before; NOTES, noticed and left alone)
-    image = _load_tolerance_image(model, cyc)
+    image = _load_tolerance_image(model, cyc, out["truncated"])  # the default preconditioner
     d = np.abs(out["distributive"].h - out["truncated"].h)
     assert np.all(d <= 2.0 * image[:, None, None]), (d.max(), image.max())
 
