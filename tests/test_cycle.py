@@ -181,8 +181,9 @@ def test_local_newton_steps_change_cost_not_solution(periodic):
     50 nm, under the unworn cycle's stored preconditioners (what a wear update meets), local
     steps are taken, every step meets the same tolerances (run_cycle raises otherwise), and
     the films agree with the global solve's to the solver's conditioned image (1.2e-4
-    measured, at two cells of 24 and 74 nm next to the boundary film; bounded at 2e-4, five
-    times below the periodicity tolerance). No local step stalls on this mesh, so the stall
+    measured, at two cells of 24 and 74 nm next to the boundary film, with the local matrix's
+    incomplete LU (the default) and with its exact LU alike; bounded at 2e-4, five times
+    below the periodicity tolerance). No local step stalls on this mesh, so the stall
     rule (``local_stall_mode``, ``local_stalls``; NOTES.md) does not show here: the cycle is
     bit for bit the same under both modes (checked in session 21). Cells over
     ``local_max_fraction`` of the mesh send the
@@ -200,6 +201,8 @@ def test_local_newton_steps_change_cost_not_solution(periodic):
     try:
         for name, kw in (("global", dict(local_threshold=0.0)),
                          ("local", dict(local_threshold=0.01)),
+                         ("local, exact LU", dict(local_threshold=0.01,
+                                                  local_factorization="lu")),
                          ("too many cells", dict(local_threshold=0.01,
                                                  local_max_fraction=1e-9))):
             solver.settings = dataclasses.replace(original, **kw)
@@ -213,11 +216,57 @@ def test_local_newton_steps_change_cost_not_solution(periodic):
         solver.reset()
     (plain, n_plain), (local, n_local), (fallback, n_fallback) = (
         out["global"], out["local"], out["too many cells"])
+    local_lu, n_local_lu = out["local, exact LU"]
     assert n_plain == 0 == n_fallback < n_local
-    np.testing.assert_allclose(local.h, plain.h, rtol=2e-4)
-    np.testing.assert_allclose(local.h_min, plain.h_min, rtol=2e-4)
+    assert n_local_lu > 0
+    for cyc_ in (local, local_lu):
+        np.testing.assert_allclose(cyc_.h, plain.h, rtol=2e-4)
+        np.testing.assert_allclose(cyc_.h_min, plain.h_min, rtol=2e-4)
     assert np.array_equal(fallback.h, plain.h) and np.array_equal(fallback.p, plain.p)
     assert np.array_equal(fallback.matvecs, plain.matvecs)
+
+
+@pytest.mark.parametrize("failure", ["zero pivot", "gmres"])
+def test_a_failed_incomplete_lu_falls_back_to_the_exact_one(periodic, monkeypatch, failure):
+    """SolverSettings.local_factorization = "ilu0": where the incomplete LU of a local step's
+    matrix meets a zero pivot, or GMRES fails with it (here: made to, by a preconditioner that
+    returns 0), the local step is solved with the exact LU instead, so the cycle is the one
+    of ``local_factorization = "lu"`` bit for bit (the same local solutions); a GMRES failure
+    costs a second factorisation per local step."""
+    import dataclasses
+
+    from hipwear.lubrication import ehl
+
+    model, cyc = periodic
+    s = model.samples
+    solver = model.solver
+    original = solver.settings
+    worn, unworn, made_unworn = _worn_after_unworn(model, cyc, 50e-9)
+
+    def run(**kw):
+        solver.settings = dataclasses.replace(original, local_threshold=0.01, **kw)
+        solver.restore({})
+        solver._slots.update(made_unworn)
+        l0 = solver.local_factorizations
+        return (run_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, unworn),
+                solver.local_factorizations - l0)
+
+    try:
+        exact, n_exact = run(local_factorization="lu")
+        real_ilu0 = ehl.kernels.ilu0
+        if failure == "zero pivot":
+            monkeypatch.setattr(ehl.kernels, "ilu0",
+                                lambda *a: (*real_ilu0(*a)[:2], False))
+        else:
+            monkeypatch.setattr(ehl._ILU0, "solve", lambda self, b, trans="T": 0.0 * b)
+        failed, n_failed = run(local_factorization="ilu0")
+    finally:
+        solver.settings = original
+        solver.reset()
+    assert n_exact > 0
+    assert n_failed == (n_exact if failure == "zero pivot" else 2 * n_exact)
+    for field in ("p", "h", "e", "iterations"):
+        np.testing.assert_array_equal(getattr(failed, field), getattr(exact, field))
 
 
 @pytest.mark.parametrize("mode", ["rest", "next"])
@@ -297,7 +346,9 @@ def test_local_newton_settings_are_checked_by_name():
                       (dict(local_stalls=0), r"local_stalls = 0; must be an integer ≥ 1"),
                       (dict(local_stall_mode="once"),
                        r"local_stall_mode = 'once'; allowed: 'next', 'rest'"),
-                      (dict(local_max_fraction=0.0), r"local_max_fraction = 0.0; must be in")):
+                      (dict(local_max_fraction=0.0), r"local_max_fraction = 0.0; must be in"),
+                      (dict(local_factorization="ilu"),
+                       r"local_factorization = 'ilu'; allowed: 'ilu0', 'lu'")):
         with pytest.raises(ValueError, match=match):
             SolverSettings(**kw)
 

@@ -245,3 +245,93 @@ def test_the_local_matrix_is_the_truncated_matrix_on_the_cells(truncation):
     for e_ in (e_c, e_p):
         np.testing.assert_allclose(e_, e_whole[cells], rtol=1e-14,
                                    atol=1e-14 * np.abs(e_whole).max())
+
+
+def _csr(a):
+    import scipy.sparse as sp
+
+    m = sp.csr_matrix(a)
+    m.sort_indices()
+    return (np.ascontiguousarray(m.indptr, dtype=np.int64),
+            np.ascontiguousarray(m.indices, dtype=np.int64), m.data.astype(float))
+
+
+@pytest.mark.parametrize("kind", ["tridiagonal", "dense"])
+def test_ilu0_is_the_exact_lu_where_the_pattern_takes_no_fill(kind):
+    """kernels.ilu0 / ilu0_solve: on a tridiagonal or a dense matrix Gaussian elimination
+    (without pivoting) creates no entry outside the pattern, so ILU(0) is the exact LU and
+    its solve is the linear solve (diagonally dominant, condition ≈ 10: rounding only)."""
+    rng = np.random.default_rng(5)
+    n = 40
+    a = rng.uniform(-1, 1, (n, n))
+    if kind == "tridiagonal":
+        a = np.triu(np.tril(a, 1), -1)
+    a += np.diag(3.0 + np.abs(a).sum(axis=1))
+    indptr, indices, data = _csr(a)
+    lu, diag, ok = kernels.ilu0(indptr, indices, data)
+    assert ok
+    b = rng.uniform(-1, 1, (n, 3))
+    x = kernels.ilu0_solve(indptr, indices, lu, diag, b)
+    np.testing.assert_allclose(x, np.linalg.solve(a, b), rtol=0, atol=1e-13)
+
+
+def test_ilu0_matches_the_matrix_on_its_pattern_and_drops_the_fill():
+    """On a 9-point stencil (the local step's truncated matrix, radius 1) elimination fills
+    in; ILU(0) keeps M's pattern and satisfies (LU)ᵢⱼ = Mᵢⱼ there (its defining property, to
+    rounding), while LU ≠ M elsewhere: the dropped fill, so the factors are not the exact
+    LU and the solve only approximates M⁻¹ (its residual is 2.3e-3 of b on this diagonally
+    dominant matrix, measured; checked to lie well above rounding and below 0.1)."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(6)
+    m = 12
+    t = sp.diags([1.0, 1.0, 1.0], [-1, 0, 1], shape=(m, m))
+    pat = sp.kron(t, t).tocsr()
+    a = pat.multiply(rng.uniform(-1, 1, pat.shape)).tocsr()
+    a = a + sp.diags(12.0 + np.asarray(abs(a).sum(axis=1)).ravel())
+    a = a.toarray()
+    indptr, indices, data = _csr(a)
+    lu, diag, ok = kernels.ilu0(indptr, indices, data)
+    assert ok
+    f = np.zeros_like(a)
+    for i in range(a.shape[0]):
+        f[i, indices[indptr[i]:indptr[i + 1]]] = lu[indptr[i]:indptr[i + 1]]
+    lower = np.tril(f, -1) + np.eye(len(a))
+    upper = np.triu(f)
+    prod = lower @ upper
+    on = a != 0
+    np.testing.assert_allclose(prod[on], a[on], rtol=0, atol=1e-13 * np.abs(a).max())
+    assert np.abs(prod[~on]).max() > 1e-3  # the fill it dropped
+    b = rng.uniform(-1, 1, (len(a), 1))
+    x = kernels.ilu0_solve(indptr, indices, lu, diag, b)
+    err = np.linalg.norm(a @ x - b) / np.linalg.norm(b)
+    assert 1e-6 < err < 0.1
+
+
+def test_ilu0_reports_a_zero_pivot_or_a_missing_diagonal():
+    a = np.array([[1.0, 2.0], [1.0, 2.0]])  # pivot 2 − 2·1 = 0
+    assert not kernels.ilu0(*_csr(a))[2]
+    b = np.array([[0.0, 1.0], [1.0, 1.0]])  # no stored diagonal in row 0
+    assert not kernels.ilu0(*_csr(b))[2]
+
+
+def test_the_solver_s_ilu0_sorts_a_matrix_s_columns_first():
+    """ehl._ILU0 (the local steps' factorisation) needs ascending columns in each row: a CSR
+    matrix stored with them unsorted is factorised as its sorted copy, the same solve."""
+    import scipy.sparse as sp
+
+    a = np.array([[4.0, 1.0, 0.0], [1.0, 5.0, 2.0], [0.0, 2.0, 6.0]])
+    ref = sp.csr_matrix(a)
+    # the same matrix with each row's entries reversed
+    data, indices = [], []
+    for i in range(3):
+        sl = slice(ref.indptr[i], ref.indptr[i + 1])
+        data += list(ref.data[sl][::-1])
+        indices += list(ref.indices[sl][::-1])
+    shuffled = sp.csr_matrix((data, indices, ref.indptr), shape=(3, 3))
+    assert not shuffled.has_sorted_indices
+    b = np.array([1.0, 2.0, 3.0])
+    for m in (ref, shuffled):
+        f = ehl._ILU0(m)
+        assert f.ok
+        np.testing.assert_allclose(f.solve(b), np.linalg.solve(a, b), rtol=1e-14)

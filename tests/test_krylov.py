@@ -111,3 +111,23 @@ def test_a_non_finite_preconditioner_stops_the_solve_as_not_converged():
     assert res.iterations == 3 and len(calls) == 3
     assert np.all(np.isfinite(res.x))  # the iterate of the two good steps
     assert np.linalg.norm(b - a @ res.x) < np.linalg.norm(b)
+
+
+def test_a_singular_direction_is_not_reported_as_converged():
+    """A preconditioner that maps everything to 0 (or a product A z = 0) gains nothing: the
+    Krylov step breaks down with the residual unchanged, so GMRES stops, not converged, with
+    x = 0 and the estimate 1 (before session 23 the rotation zeroed the estimate and the
+    solve claimed convergence)."""
+    a, b = _system(n=30)
+    res = gmres(lambda x: a @ x, b, lambda v: 0.0 * v, rtol=1e-6)
+    assert not res.converged
+    assert res.residual == pytest.approx(1.0)
+    np.testing.assert_array_equal(res.x, 0.0)
+    # a singular operator after a useful first direction: the estimate is what was reached
+    d = np.diag(np.r_[1.0, np.zeros(29)])
+    e = np.zeros(30)
+    e[0], e[1] = 3.0, 4.0
+    res = gmres(lambda x: d @ x, e, rtol=1e-6)
+    assert not res.converged
+    assert res.residual == pytest.approx(0.8)  # |(0, 4, 0, …)| / |(3, 4, 0, …)|
+    np.testing.assert_allclose(d @ res.x, [3.0] + [0.0] * 29, atol=1e-12)

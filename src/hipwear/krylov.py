@@ -105,7 +105,10 @@ def gmres(
             rho = math.hypot(h[k, k], h[k + 1, k])
             if rho == 0.0:  # A z_k = 0 in the current basis: singular, nothing to gain
                 breakdown = True
-                cs[k], sn[k] = 1.0, 0.0
+                # the rotation that moves g[k] on to g[k + 1]: the estimate stays the
+                # residual before this column (y_k = 0), not 0 (which claimed convergence
+                # with a zero preconditioner, session 23)
+                cs[k], sn[k] = 0.0, 1.0
             else:
                 cs[k], sn[k] = h[k, k] / rho, h[k + 1, k] / rho
             h[k, k] = rho

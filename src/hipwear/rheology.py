@@ -91,7 +91,8 @@ def cross_derivative(
     d_eta = eta_zero - eta_inf
     with np.errstate(divide="ignore", invalid="ignore"):
         pw = np.power(g, beta)
-        out = -d_eta * alpha * beta * np.power(g, beta - 1.0) / (1.0 + alpha * pw) ** 2
+        # γ̇^(β−1) as γ̇^β / γ̇: one power instead of two (the film terms' kernel does the same)
+        out = -d_eta * alpha * beta * (pw / g) / (1.0 + alpha * pw) ** 2
     if np.any(g == 0):
         out = np.where(g == 0, cross_derivative_at_rest(eta_zero, eta_inf, alpha, beta), out)
     return out

@@ -167,6 +167,13 @@ class SolverSettings:
     local_max_fraction: float = 0.3
     local_stalls: int = 1
     local_stall_mode: str = "rest"
+    # the factorisation of a local step's matrix: "ilu0", its incomplete LU without fill
+    # (compiled; ≈ 0.7 ms with the load rows' border for the median 2 336 cells at 128²), or
+    # "lu", SuperLU's exact one (≈ 5.5 ms; the only one before session 23). Measured on a
+    # later 128² update (NOTES.md, session 23): GMRES needs ≈ 8 % more iterations with ILU(0)
+    # and a local step 40 % less time; the whole 128² run −8.6 %. A zero pivot, or a local
+    # GMRES that fails with ILU(0), takes the exact LU
+    local_factorization: str = "ilu0"
 
     def __post_init__(self):
         if self.couette_scheme not in (1, 2):
@@ -186,6 +193,9 @@ class SolverSettings:
         if self.local_stall_mode not in ("next", "rest"):
             raise ValueError(f"solver: local_stall_mode = {self.local_stall_mode!r}; allowed: "
                              f"'next', 'rest'")
+        if self.local_factorization not in ("ilu0", "lu"):
+            raise ValueError(f"solver: local_factorization = {self.local_factorization!r}; "
+                             f"allowed: 'ilu0', 'lu'")
         if not (0 < self.local_max_fraction <= 1):
             raise ValueError(f"solver: local_max_fraction = {self.local_max_fraction!r}; must "
                              f"be in (0, 1]")
@@ -314,11 +324,46 @@ _MALLOC_TRIM = None
 _LU_OPTIONS = dict(panel_size=1, relax=1)
 
 
+class _ILU0:
+    """ILU(0) of a CSR matrix with ascending column indices (:func:`.kernels.ilu0`), with the
+    ``solve(b, trans="T")`` of a SuperLU object factorising its transpose, so that
+    :class:`_Preconditioner` can hold either. ``ok`` false: a zero pivot (do not use)."""
+
+    def __init__(self, m: sp.csr_matrix):
+        if not m.has_sorted_indices:  # the local matrices come sorted; the kernel needs it
+            m = m.sorted_indices()
+        self.indptr = np.ascontiguousarray(m.indptr, dtype=np.int64)
+        self.indices = np.ascontiguousarray(m.indices, dtype=np.int64)
+        self.lu, self.diag, self.ok = kernels.ilu0(self.indptr, self.indices,
+                                                   np.ascontiguousarray(m.data, dtype=float))
+
+    def solve(self, b: np.ndarray, trans: str = "T") -> np.ndarray:
+        b = np.asarray(b, dtype=float)
+        x = kernels.ilu0_solve(self.indptr, self.indices, self.lu, self.diag,
+                               np.ascontiguousarray(b.reshape(b.shape[0], -1)))
+        return x.reshape(b.shape)
+
+
 class _Preconditioner:
-    """LU of the sparse approximate Jacobian, bordered with the three load rows."""
+    """LU of the sparse approximate Jacobian, bordered with the three load rows; with
+    ``factor = "ilu0"`` its incomplete LU without fill instead (local steps, session 23)."""
 
     def __init__(self, m_pp: sp.csr_matrix, e_cols: np.ndarray, g_rows: np.ndarray,
-                 right: sp.csr_matrix | None = None):
+                 right: sp.csr_matrix | None = None, factor: str = "lu"):
+        self.m_pp = m_pp  # kept: what the factorisation is rebuilt from (EHLSolver.restore)
+        self.e_cols = e_cols
+        self.g_rows = g_rows
+        self.n = m_pp.shape[0]
+        # right preconditioner R: M approximates J R, so J⁻¹ ≈ R M⁻¹ (pressure part only)
+        self.right = right
+        # GMRES iterations per decade of its first solve (EHLSolver._aged); None before it
+        self.baseline: float | None = None
+        if factor == "ilu0":
+            self.lu = _ILU0(m_pp)
+            self.ok = self.lu.ok
+            if self.ok:
+                self._border()
+            return
         # the CSR arrays of M are the CSC arrays of Mᵀ: factorise Mᵀ, solve with trans="T"
         mt = sp.csc_matrix((m_pp.data, m_pp.indices, m_pp.indptr), shape=m_pp.shape[::-1])
         # minimum degree on Mᵀ + M: the pattern is structurally symmetric; 40 % less fill than
@@ -329,19 +374,16 @@ class _Preconditioner:
         # whole-mesh matrices factorise 16–22 % and solve 11–13 % faster at 128²–256², a local
         # step's 37–52 % and 30–41 % (session 20, NOTES.md)
         self.lu = spla.splu(mt, permc_spec="MMD_AT_PLUS_A", **_LU_OPTIONS)
-        self.m_pp = m_pp  # kept: what the factorisation is rebuilt from (EHLSolver.restore)
-        self.e_cols = e_cols
-        self.g_rows = g_rows
-        self.x_e = self.lu.solve(e_cols, trans="T")
-        s = -g_rows @ self.x_e
+        self.ok = True
+        self._border()
+
+    def _border(self):
+        """The 3×3 Schur complement of the load rows."""
+        self.x_e = self.lu.solve(self.e_cols, trans="T")
+        s = -self.g_rows @ self.x_e
         # with few active contact rows the 3×3 Schur complement can be singular (e.g. a guess
         # without contact): the pseudo-inverse keeps the preconditioner defined
         self.s_inv = np.linalg.pinv(s, rcond=1e-12)
-        self.n = m_pp.shape[0]
-        # right preconditioner R: M approximates J R, so J⁻¹ ≈ R M⁻¹ (pressure part only)
-        self.right = right
-        # GMRES iterations per decade of its first solve (EHLSolver._aged); None before it
-        self.baseline: float | None = None
 
     def solve(self, r: np.ndarray) -> np.ndarray:
         n = self.n
@@ -487,7 +529,7 @@ class EHLSolver:
         # dη/dγ̇ is unbounded at γ̇ = 0 for a Cross fluid with β < 1; there the film derivative
         # of ε = h³/η(|v|/h) has no shear-thinning term (|v| = 0)
         deta = np.where(moving, self.deta(np.where(moving, rate, 1.0)), 0.0)
-        eps = hs**3 / eta
+        eps = hs * hs * hs / eta
         deps = 3.0 * hs**2 / eta + hs * speed * deta / eta**2
         return eps, deps, eta
 
@@ -798,7 +840,12 @@ class EHLSolver:
         Returns (x on the whole mesh or None if GMRES failed, iterations, products)."""
         n = self.n
         m_loc, e_loc = self._local_matrix(jac, bk, s_l, s_h, rey, cav, con, cells)
-        pc = _Preconditioner(m_loc, e_loc, np.ascontiguousarray(self.area_n[:, cells]))
+        g_loc = np.ascontiguousarray(self.area_n[:, cells])
+        factor = self.settings.local_factorization
+        pc = _Preconditioner(m_loc, e_loc, g_loc, factor=factor)
+        if not pc.ok:  # a zero pivot of the incomplete LU: the exact one
+            factor = "lu"
+            pc = _Preconditioner(m_loc, e_loc, g_loc)
         self.local_factorizations += 1
         k = len(cells)
         area_loc = self.area_n[:, cells]
@@ -814,14 +861,22 @@ class EHLSolver:
             out[k:] = area_loc @ x[:k]
             return out
 
-        sol = krylov.gmres(matvec, np.concatenate([rhs[:n][cells], rhs[n:]]), pc.solve,
-                           rtol=rtol, restart=60, maxiter=self.settings.gmres_maxiter)
+        b = np.concatenate([rhs[:n][cells], rhs[n:]])
+        sol = krylov.gmres(matvec, b, pc.solve, rtol=rtol, restart=60,
+                           maxiter=self.settings.gmres_maxiter)
+        its = sol.iterations
+        if not sol.converged and factor == "ilu0":  # again with the exact LU
+            pc = _Preconditioner(m_loc, e_loc, g_loc)
+            self.local_factorizations += 1
+            sol = krylov.gmres(matvec, b, pc.solve, rtol=rtol, restart=60,
+                               maxiter=self.settings.gmres_maxiter)
+            its += sol.iterations
         if not sol.converged:
-            return None, sol.iterations, count[0]
+            return None, its, count[0]
         x = np.zeros(n + 3)
         x[cells] = sol.x[:k]
         x[n:] = sol.x[k:]
-        return x, sol.iterations, count[0]
+        return x, its, count[0]
 
     def _local_matrix(self, jac, coupled, s_l, s_h, rey, cav, con, cells):
         """The truncated preconditioner matrix of :meth:`_truncated_matrix` restricted to the

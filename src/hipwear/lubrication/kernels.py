@@ -15,6 +15,11 @@ its test reference:
   :meth:`.ehl.EHLSolver._truncated_matrix` restricted to the cells of a local Newton step,
   ``M[cells][:, cells]``, and its e columns there (:meth:`.ehl.EHLSolver._local_matrix_plain`).
 
+Two kernels replace no numpy code (numpy and scipy have no incomplete LU without fill):
+:func:`ilu0` and :func:`ilu0_solve`, the incomplete LU without fill of a local step's matrix
+and its triangular solves (session 23; their reference is the exact LU on patterns that
+produce no fill and the defining property (LU)ᵢⱼ = Mᵢⱼ on the pattern, ``tests/test_kernels.py``).
+
 They do the same floating-point operations in the same order as the code they replace, so the
 results are equal bit for bit (``tests/test_kernels.py``; numba does not contract a·b + c into
 fused multiply-adds unless asked to with ``fastmath``). Two exceptions: the powers of the
@@ -36,7 +41,7 @@ from numba import njit
 from ..rheology import cross_derivative_at_rest
 
 __all__ = ["residual", "jacobian_stencils", "reynolds_rows", "film_terms_cross",
-           "cross_film_terms", "local_truncated_matrix"]
+           "cross_film_terms", "local_truncated_matrix", "ilu0", "ilu0_solve"]
 
 
 @njit(cache=True)
@@ -411,16 +416,17 @@ def film_terms_cross(h, speed, h_floor, eta_zero, eta_inf, alpha, beta, d_rest):
             hs = max(h[i, j], h_floor)
             v = speed[i, j]
             rate = v / hs
-            e = eta_inf + d_eta / (1.0 + alpha * rate ** beta)
+            rb = rate ** beta  # the one power (γ̇^(β−1) = γ̇^β / γ̇, h³ = h·h·h)
+            den = 1.0 + alpha * rb
+            e = eta_inf + d_eta / den
             de = 0.0
             if v > 0:
                 if rate == 0:
                     de = d_rest
                 else:
-                    den = 1.0 + alpha * rate ** beta
-                    de = coef * rate ** (beta - 1.0) / (den * den)
+                    de = coef * (rb / rate) / (den * den)
             eta[i, j] = e
-            eps[i, j] = hs ** 3.0 / e
+            eps[i, j] = hs * hs * hs / e
             deps[i, j] = 3.0 * (hs * hs) / e + hs * v * de / (e * e)
     return eps, deps, eta
 
@@ -514,3 +520,60 @@ def local_truncated_matrix(cells, nt, nph, box_di, box_dj, order, k_os, k_o, a_s
                     m += 1
         indptr[r + 1] = m
     return indptr, indices[:m].copy(), data[:m].copy(), e_loc
+
+
+@njit(cache=True)
+def ilu0(indptr, indices, data):
+    """Incomplete LU without fill, ILU(0), of a square CSR matrix M whose rows have ascending
+    column indices and a stored diagonal: L (unit lower triangular) and U with the pattern of
+    M, such that (LU)ᵢⱼ = Mᵢⱼ wherever Mᵢⱼ is stored (Saad, *Iterative Methods for Sparse
+    Linear Systems*, §10.3, the IKJ form). No pivoting.
+
+    Returns ``(lu, diag, ok)``: the factors in M's pattern (L strictly below the diagonal, U
+    on and above it), the position of each row's diagonal in ``lu``, and ``ok`` false when a
+    row has no stored diagonal or a pivot is zero (the factors are then unusable)."""
+    n = indptr.size - 1
+    lu = data.copy()
+    diag = np.full(n, -1, np.int64)
+    for i in range(n):
+        for q in range(indptr[i], indptr[i + 1]):
+            if indices[q] == i:
+                diag[i] = q
+        if diag[i] < 0:
+            return lu, diag, False
+    pos = np.full(n, -1, np.int64)  # position in row i of each column, −1 where not stored
+    for i in range(n):
+        for q in range(indptr[i], indptr[i + 1]):
+            pos[indices[q]] = q
+        for q in range(indptr[i], diag[i]):  # the columns k < i, ascending
+            k = indices[q]
+            f = lu[q] / lu[diag[k]]
+            lu[q] = f
+            for r in range(diag[k] + 1, indptr[k + 1]):  # U's row k right of its diagonal
+                t = pos[indices[r]]
+                if t >= 0:
+                    lu[t] -= f * lu[r]
+        for q in range(indptr[i], indptr[i + 1]):
+            pos[indices[q]] = -1
+        if lu[diag[i]] == 0.0 or not np.isfinite(lu[diag[i]]):
+            return lu, diag, False
+    return lu, diag, True
+
+
+@njit(cache=True)
+def ilu0_solve(indptr, indices, lu, diag, b):
+    """``x = U⁻¹ L⁻¹ b`` with the factors of :func:`ilu0`, for each column of ``b`` (n, m)."""
+    n = indptr.size - 1
+    x = b.copy()
+    for c in range(x.shape[1]):
+        for i in range(n):
+            s = x[i, c]
+            for q in range(indptr[i], diag[i]):
+                s -= lu[q] * x[indices[q], c]
+            x[i, c] = s
+        for i in range(n - 1, -1, -1):
+            s = x[i, c]
+            for q in range(diag[i] + 1, indptr[i + 1]):
+                s -= lu[q] * x[indices[q], c]
+            x[i, c] = s / lu[diag[i]]
+    return x
