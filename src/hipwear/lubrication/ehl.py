@@ -171,8 +171,9 @@ class SolverSettings:
     # (compiled; ≈ 0.7 ms with the load rows' border for the median 2 336 cells at 128²), or
     # "lu", SuperLU's exact one (≈ 5.5 ms; the only one before session 23). Measured on a
     # later 128² update (NOTES.md, session 23): GMRES needs ≈ 8 % more iterations with ILU(0)
-    # and a local step 40 % less time; the whole 128² run −8.6 %. A zero pivot, or a local
-    # GMRES that fails with ILU(0), takes the exact LU
+    # and a local step 40 % less time; the whole 128² run −8.6 %, 256² running-in updates
+    # −15 %, later 256² updates +2.5 % (more products). A zero pivot, or a local GMRES that
+    # fails with ILU(0), takes the exact LU
     local_factorization: str = "ilu0"
 
     def __post_init__(self):
