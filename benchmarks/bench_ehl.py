@@ -2,7 +2,7 @@
 
     python benchmarks/bench_ehl.py [--sizes 64,128] [--steps 100] [--couette-scheme 1|2]
                                    [--start coarse|scratch] [--numerics KEY=VALUE,...]
-                                   [--json FILE]
+                                   [--settle TOL] [--json FILE]
 
 For each mesh size: the work unit (one DC-FFT deformation evaluation, measured here, in this
 run), a cold steady solve at the first load peak, a warm-started step (the same instant after a
@@ -16,11 +16,23 @@ only start before session 15). Times are printed in seconds and in work units; t
 warm-started step ≤ 50 WU on average, a cycle at 256² ≤ 5× one at 128². ``--numerics``
 overrides ``[numerics]`` keys of the ``paper`` preset (e.g. ``local_newton=false``, the solver
 before session 19).
+
+The warm cycle re-runs a periodic cycle, so what it measures depends on how periodic the cycle
+before it is. A cold cycle passes the scenario's periodicity test (1e-3) anywhere under the
+tolerance, and one that stops just under it leaves the warm re-run to finish the march to
+periodicity: a cold start's work booked as the warm cycle's (seen at 256² in sessions 19 and
+23, where the warm re-run took 12.3 Krylov products per step). So before the warm cycle the
+cold cycle is re-run on its own surfaces, untimed, until its periodicity change is ≤
+``--settle`` (default 1e-4, a tenth of the paper's tolerance; ``--settle 0`` skips it, the
+benchmark of sessions 15–23). The cold cycle's own figures are unchanged by it. The 1 nm shift
+by itself moves the film by more than 1e-3 at 128² and 256² (session 24: 1.4e-3 and 1.5e-3
+after settling), so the warm cycle there still ends in a short joined re-run (9 and 1 steps).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -40,7 +52,7 @@ from hipwear.simulation import COARSE_START, first_cycle  # noqa: E402
 
 
 def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse",
-          numerics: dict | None = None) -> dict:
+          numerics: dict | None = None, settle: float = 1e-4) -> dict:
     over = {**(numerics or {}), "numerics.n_theta": n, "numerics.n_phi": n,
             "numerics.steps_per_cycle": steps}
     if scheme is not None:
@@ -62,9 +74,16 @@ def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse",
     t0 = time.perf_counter()
     cyc = first_cycle(m, settings=cs, coarsest=0 if start == "scratch" else COARSE_START)
     t_cycle = time.perf_counter() - t0
+    settled, settle_cycles = cyc, 0
+    if settle > 0 and cyc.periodicity_change > settle:
+        # untimed: the cold cycle marched on to a tighter periodicity (module docstring)
+        settled = run_periodic_cycle(
+            m.solver, s.load, s.omega, s.dt, m.h_static(), m.cold, previous=cyc,
+            settings=dataclasses.replace(cs, periodicity_tolerance=settle))
+        settle_cycles = settled.cycles
     t0 = time.perf_counter()
     cyc2 = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static() + 1e-9, m.cold,
-                              previous=cyc, settings=cs)
+                              previous=settled, settings=cs)
     t_cycle2 = time.perf_counter() - t0
     per_step = float(np.mean(cyc2.seconds))
     return {
@@ -72,7 +91,11 @@ def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse",
         "cold_step_s": t_cold, "cold_step_wu": t_cold / wu, "cold_newton": cold.iterations,
         "warm_step_s": t_warm, "warm_step_wu": t_warm / wu, "warm_newton": warm.iterations,
         "cycle_cold_s": t_cycle, "cycle_cold_cycles": cyc.cycles, "cycle_cold_start": start,
+        "cycle_cold_change": float(cyc.periodicity_change), "settle": settle,
+        "settle_cycles": settle_cycles, "settled_change": float(settled.periodicity_change),
         "cycle_warm_s": t_cycle2, "cycle_warm_cycles": cyc2.cycles,
+        "cycle_warm_history": [float(x) for x in cyc2.history],
+        "cycle_warm_steps_solved": int(cyc2.steps_solved),
         "warm_cycle_mean_step_s": per_step, "warm_cycle_mean_step_wu": per_step / wu,
         "warm_cycle_matvecs_per_step": float(np.mean(cyc2.matvecs)),
         "warm_cycle_newton_per_step": float(np.mean(cyc2.iterations)),
@@ -94,17 +117,24 @@ def main() -> None:
                     help="1 or 2 (default: the paper preset's, 2)")
     ap.add_argument("--numerics", default="",
                     help="scenario [numerics] keys, e.g. local_newton=false")
+    ap.add_argument("--settle", type=float, default=1e-4,
+                    help="periodicity the cold cycle is re-run to (untimed) before the warm "
+                         "cycle (default 1e-4; 0: not re-run)")
     a = ap.parse_args()
+    if not (a.settle >= 0):
+        ap.error(f"--settle = {a.settle!r}; must be a number ≥ 0 (0: no settling)")
     numerics = numerics_fields(a.numerics)
     rows = []
     print(f"couette_scheme = {a.couette_scheme or preset('paper').numerics.couette_scheme}; "
           "cold cycle from " + ("the coarse-to-fine start" if a.start == "coarse"
                                 else "scratch on its own mesh")
-          + (f"; numerics {a.numerics}" if a.numerics else ""))
+          + (f"; numerics {a.numerics}" if a.numerics else "")
+          + (f"; the cold cycle settled to {a.settle:g} before the warm one (untimed)"
+             if a.settle > 0 else "; no settling"))
     print(f"{'n':>5} {'WU ms':>7} {'cold step':>16} {'warm step':>16} {'cycle cold':>16} "
           f"{'cycle warm':>16} {'warm-cycle step':>16}")
     for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.steps, a.couette_scheme, a.start, numerics)
+        r = bench(n, a.steps, a.couette_scheme, a.start, numerics, a.settle)
         rows.append(r)
         print(f"{n:>5} {r['work_unit_s'] * 1e3:7.3f} "
               f"{r['cold_step_s']:7.2f}s {r['cold_step_wu']:6.0f}WU "
