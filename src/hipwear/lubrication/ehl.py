@@ -849,7 +849,6 @@ class EHLSolver:
             pc = _Preconditioner(m_loc, e_loc, g_loc)
         self.local_factorizations += 1
         k = len(cells)
-        area_loc = self.area_n[:, cells]
         count = [0]
         dp = np.zeros(n)
         cells_c = np.ascontiguousarray(cells, dtype=np.int64)
@@ -859,7 +858,7 @@ class EHLSolver:
             dp[cells] = x[:k]  # zero elsewhere, always
             out = np.empty(k + 3)
             matvec_rows(dp, x[k:], out[:k], cells_c)  # the rows of ``cells`` only
-            out[k:] = area_loc @ x[:k]
+            out[k:] = g_loc @ x[:k]
             return out
 
         b = np.concatenate([rhs[:n][cells], rhs[n:]])
