@@ -3,7 +3,7 @@ at a given mesh, in seconds and in work units.
 
     python benchmarks/bench_run.py [--sizes 64,128] [--updates 6] [--fresh]
         [--solver FIELD=VALUE,...] [--numerics FIELD=VALUE,...] [--json FILE] [--progress]
-        [--checkpoint DIR]
+        [--checkpoint DIR] [--serial]
 
 ``--updates 0`` runs all 80 updates and reports the measured wall time. With fewer, the run is
 extrapolated as build + measured updates + the remaining updates × the mean of the last three
@@ -20,6 +20,12 @@ timed before and after the run (contention shows as a difference); the deformati
 evaluations and factorisations per update are counted, as the part of the cost that
 contention does not change. ``--json`` also keeps every update's rates, volumes and depths
 (``records``), by which a variant's accuracy is judged.
+
+A wear update's cycle is marched in ``numerics.cycle_segments`` ranges of steps at once (2 in
+the paper's numerics), segment 1.. in processes of their own, as ``hipwear run`` does; their
+deformation evaluations and factorisations are counted with this process's. ``--serial``
+marches the segments one after the other in this process (the same result, bit for bit);
+``--numerics cycle_segments=1`` is one march of the whole cycle (the runs up to session 24).
 
 ``--checkpoint DIR`` makes a run longer than one sitting measurable (a 2 Mc run at 256² takes
 hours): after every update the state goes to ``DIR/<n>/state.npz`` (``save_checkpoint``,
@@ -89,7 +95,7 @@ def numerics_fields(text: str) -> dict:
 
 def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
           progress: bool = False, checkpoint: str | None = None,
-          numerics: dict | None = None) -> dict:
+          numerics: dict | None = None, serial: bool = False) -> dict:
     sc = override_scenario(preset("paper"), {**(numerics or {}), "numerics.n_theta": n,
                                              "numerics.n_phi": n})
     wu = time_work_unit(n, n, repeats=30)
@@ -98,7 +104,7 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
     model = build_model(sc)
     if solver:
         model.solver.settings = dataclasses.replace(model.solver.settings, **solver)
-    sim = Simulation(model, **kw)
+    sim = Simulation(model, processes=not serial, **kw)
     t_build = time.perf_counter() - t0
     count = count_deformations(model.solver)  # instrumentation only
     todo = sim.n_updates if updates <= 0 else min(updates, sim.n_updates)
@@ -117,12 +123,16 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
                    "restore_s": time.perf_counter() - t, "build_s": t_build})
     while st.updates_done < todo:
         t = time.perf_counter()
-        c0, f0 = count[0], model.solver.factorizations
-        l0 = model.solver.local_factorizations
+        w0 = sim.worker_counts()
+        c0, f0 = count[0] + w0["deformations"], model.solver.factorizations + w0["factorizations"]
+        l0 = model.solver.local_factorizations + w0["local_factorizations"]
         st = sim.step(st)
-        row = {"s": time.perf_counter() - t, "deformations": count[0] - c0,
-               "factorizations": model.solver.factorizations - f0,
-               "local_factorizations": model.solver.local_factorizations - l0,
+        s_update = time.perf_counter() - t
+        w1 = sim.worker_counts()
+        row = {"s": s_update, "deformations": count[0] + w1["deformations"] - c0,
+               "factorizations": model.solver.factorizations + w1["factorizations"] - f0,
+               "local_factorizations": model.solver.local_factorizations
+               + w1["local_factorizations"] - l0,
                "piece": len(pieces) - 1}
         done.append(row)
         if where is not None:
@@ -137,6 +147,7 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
                   f"factorisations ({row['local_factorizations']} local), "
                   f"{st.records[-1].get('steps_solved')} steps; updates so far "
                   f"{sum(r['s'] for r in done):.0f} s", file=sys.stderr, flush=True)
+    sim.close()  # the segments' processes (the work unit after is timed alone)
     times = [r["s"] for r in done]
     deformations = [r["deformations"] for r in done]
     factorizations = [r["factorizations"] for r in done]
@@ -159,7 +170,8 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
             "steps_solved": steps, "late_step_wu": step_wu,
             "measured": measured, "run_s": total, "run_wu": total / wu,
             "n_updates": sim.n_updates, "updates_run": todo, "pieces": pieces,
-            "numerics": numerics or {},
+            "numerics": numerics or {}, "segments": len(sim.bounds),
+            "processes": sim.processes,
             "cup_volume": st.records[-1]["cup_volume"],
             "head_volume": st.records[-1]["head_volume"],
             # the wear path, update by update (what a variant's accuracy is judged by)
@@ -182,12 +194,14 @@ def main() -> None:
     ap.add_argument("--progress", action="store_true", help="a line per update on stderr")
     ap.add_argument("--checkpoint", default=None, metavar="DIR",
                     help="checkpoint after every update; continue the run found there")
+    ap.add_argument("--serial", action="store_true",
+                    help="march the cycle's segments one after the other in this process")
     a = ap.parse_args()
     solver, _ = solver_fields(a.solver, "--solver")
     rows = []
     for n in (int(x) for x in a.sizes.split(",")):
         r = bench(n, a.updates, a.fresh, solver, a.progress, a.checkpoint,
-                  numerics_fields(a.numerics))
+                  numerics_fields(a.numerics), a.serial)
         rows.append(r)
         ups = ", ".join(f"{t:.1f}" for t in r["update_s"][:8])
         more = ", …" if len(r["update_s"]) > 8 else ""
@@ -198,7 +212,8 @@ def main() -> None:
                     f"{sum(p['restore_s'] for p in r['pieces']):.0f} s, not counted")
         steps = r["steps_solved"]
         dfm, fac = r["deformations"], r["factorizations"]
-        label = ((" (fresh)" if a.fresh else "") + (f" ({a.solver})" if a.solver else "")
+        label = ((" (fresh)" if a.fresh else "") + (" (serial)" if a.serial else "")
+                 + (f" ({a.solver})" if a.solver else "")
                  + (f" ({a.numerics})" if a.numerics else ""))
         print(f"{n}²{label}: WU {r['work_unit_s'] * 1e3:.3f} ms "
               f"(after: {r['work_unit_after_s'] * 1e3:.3f} ms); updates [{ups}{more}] s; "

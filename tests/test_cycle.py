@@ -8,6 +8,9 @@ from hipwear.lubrication.cycle import (
     CycleSettings,
     run_cycle,
     run_periodic_cycle,
+    run_segment,
+    run_segmented_cycle,
+    segment_bounds,
     state_change,
 )
 from hipwear.lubrication.ehl import ConvergenceError
@@ -607,3 +610,78 @@ def test_the_truncation_radius_grows_with_the_mesh(periodic):
     out = _warm_cycles(model, cyc, "truncation", (1, 2))
     np.testing.assert_allclose(out[2].h, out[1].h, rtol=1e-4)
     np.testing.assert_allclose(out[2].p_max, out[1].p_max, rtol=1e-4)
+
+
+def _in_process(model, settings):
+    s = model.samples
+
+    def execute(tasks):
+        return [run_segment(model.solver, s.load, s.omega, s.dt, model.cold, settings, t)
+                for t in tasks]
+    return execute
+
+
+def test_one_segment_is_the_periodic_cycle_step_for_step(periodic):
+    """run_segmented_cycle with one segment is run_periodic_cycle (its first cycle, then a
+    re-run that joins), on surfaces worn by the cycle's pattern to 50 nm: the same films,
+    pressures, rounds and steps solved, bit for bit."""
+    model, cyc = periodic
+    s = model.samples
+    worn, _, _ = _worn_after_unworn(model, cyc, 50e-9)
+    st = CycleSettings(periodicity_tolerance=TOL)
+    model.solver.reset()
+    ref = run_periodic_cycle(model.solver, s.load, s.omega, s.dt, worn, model.cold, cyc, st)
+    model.solver.reset()
+    seg = run_segmented_cycle(_in_process(model, st), s.n_steps, s.dt, worn, cyc, st, 1)
+    assert ref.cycles == seg.cycles >= 2
+    assert ref.steps_solved == seg.steps_solved
+    assert np.array_equal(ref.h, seg.h) and np.array_equal(ref.p, seg.p)
+    assert np.array_equal(ref.e, seg.e)
+    assert seg.periodicity_change == ref.periodicity_change <= TOL
+
+
+@pytest.mark.parametrize("segments", [2, 4])
+def test_segments_give_the_periodic_cycle_within_the_tolerance(periodic, segments):
+    """A cycle marched in segments, each from its own start film (numerics.cycle_segments),
+    on surfaces worn by the cycle's pattern to 200 nm (a wear update's start 0.4–1.5 off in
+    the film): every junction ends within the periodicity tolerance and adds at most that to
+    the films after it (the sequential march has one junction), so with S segments the cycle
+    agrees with the periodic cycle of whole re-runs to 1e-6 within S × the tolerance in every
+    loaded cell's film (measured 1.5e-4 and 3.4e-4 for 2 and 4 segments; the sequential
+    march: 4.0e-4; `hipwear verify`, 32² and 20 steps: 7.8e-4 and 1.3e-3), its wear within
+    2.24 × that (the λ law goes as h^-2.24), and a whole sequential re-run from its end
+    changes its films by less than S × the tolerance."""
+    model, cyc = periodic
+    s = model.samples
+    worn, _, _ = _worn_after_unworn(model, cyc, 200e-9)
+    st = CycleSettings(periodicity_tolerance=TOL)
+    model.solver.reset()
+    exact = run_periodic_cycle(model.solver, s.load, s.omega, s.dt, worn, model.cold, cyc,
+                               CycleSettings(periodicity_tolerance=1e-6, join=False,
+                                             max_cycles=30))
+    model.solver.reset()
+    seg = run_segmented_cycle(_in_process(model, st), s.n_steps, s.dt, worn, cyc, st,
+                              segments)
+    assert seg.cycles >= 2 and seg.periodicity_change <= TOL
+    assert len(seg.history) == seg.cycles and seg.history[0] > TOL
+    assert seg.n_steps == s.n_steps and np.all(seg.h > 0) and np.all(seg.p >= 0)
+    loaded = exact.p > 0
+    assert np.max(np.abs(seg.h - exact.h)[loaded] / exact.h[loaded]) <= segments * TOL
+    w0 = sum(wear_depth(_law(model), exact.p[k], model.solver.speed(s.omega[k]), exact.h[k],
+                        s.dt) for k in range(s.n_steps))
+    w1 = sum(wear_depth(_law(model), seg.p[k], model.solver.speed(s.omega[k]), seg.h[k], s.dt)
+             for k in range(s.n_steps))
+    a = model.grid.cell_areas()
+    assert abs(np.sum(w1 * a) / np.sum(w0 * a) - 1) <= 2.24 * segments * TOL
+    again = run_cycle(model.solver, s.load, s.omega, s.dt, worn, model.cold, seg)
+    loaded = seg.p > 0
+    assert np.max(np.abs(again.h - seg.h)[loaded] / seg.h[loaded]) <= segments * TOL
+
+
+def test_segment_bounds_cover_the_cycle_and_refuse_bad_counts():
+    assert segment_bounds(100, 2) == ((0, 50), (50, 100))
+    assert segment_bounds(7, 3) == ((0, 2), (2, 4), (4, 7))
+    assert segment_bounds(5, 1) == ((0, 5),)
+    for bad in (0, 6, 2.0, True):
+        with pytest.raises(ValueError, match="segments = .*must be an integer from 1 to"):
+            segment_bounds(5, bad)

@@ -102,8 +102,8 @@ def test_preconditioners_are_carried_and_a_restored_state_steps_exactly_alike(tm
     assert s1.preconditioners is not None and sorted(s1.preconditioners) == list(range(n_steps))
     # with the iterations of their first solves (the aging rule's baselines, which a resumed
     # run needs to refresh where the uninterrupted one does; one refreshed after its last
-    # solve has none yet)
-    assert sum("baseline" in d for d in s1.preconditioners.values()) >= n_steps - 2
+    # solve has none yet: with the cycle's two segments re-run in rounds, three of eight here)
+    assert sum("baseline" in d for d in s1.preconditioners.values()) >= n_steps // 2
     path = save_checkpoint(s1, tmp_path / "checkpoint.npz", h)
     back = load_checkpoint(path, h)
     _same_preconditioners(back.preconditioners, s1.preconditioners)

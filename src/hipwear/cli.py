@@ -156,6 +156,9 @@ def run(
     overwrite: bool = typer.Option(False, "--overwrite",
                                    help="Replace a run already in the directory."),
     map_every: int = typer.Option(1, "--map-every", min=1, help="Store wear maps every N updates."),
+    serial: bool = typer.Option(False, "--serial",
+                                help="March a cycle's segments (numerics.cycle_segments) one "
+                                     "after the other in this process (the same result)."),
 ) -> None:
     """A wear simulation to the total cycles (Eq. 4–12): checkpoints after every update, then
     the result file (NetCDF), the scalar history (CSV) and Figs. 3, 4, 5–6 and 7."""
@@ -174,15 +177,16 @@ def run(
         if (out / name).exists():
             (out / name).unlink()
     save_scenario(scenario, out / "scenario.toml")
-    _execute(scenario, out, map_every=map_every)
+    _execute(scenario, out, map_every=map_every, serial=serial)
 
 
-def _execute(scenario, out: Path, state=None, map_every: int = 1) -> None:
+def _execute(scenario, out: Path, state=None, map_every: int = 1, serial: bool = False) -> None:
     from .lubrication.ehl import ConvergenceError
     from .runs import run_in_directory
 
     try:
-        state = run_in_directory(scenario, out, state=state, map_every=map_every)
+        state = run_in_directory(scenario, out, state=state, map_every=map_every,
+                                 processes=not serial)
     except ConvergenceError as exc:
         _fail(f"{exc}\nThe finished updates are kept in {out / 'checkpoint.npz'}.", 3)
     r = state.records[-1]
@@ -196,6 +200,9 @@ def _execute(scenario, out: Path, state=None, map_every: int = 1) -> None:
 def resume(
     run_dir: Path = typer.Argument(..., help="A run directory written by `hipwear run`."),
     map_every: int = typer.Option(1, "--map-every", min=1),
+    serial: bool = typer.Option(False, "--serial",
+                                help="March a cycle's segments (numerics.cycle_segments) one "
+                                     "after the other in this process (the same result)."),
 ) -> None:
     """Continue a run that was stopped or killed, from its last checkpoint."""
     from .config import scenario_hash
@@ -217,7 +224,7 @@ def resume(
         if state.finished and (run_dir / "result.nc").exists():
             typer.echo(f"{run_dir}: the run is already finished ({state.cycles_done} cycles)")
             return
-    _execute(scenario, run_dir, state, map_every=map_every)
+    _execute(scenario, run_dir, state, map_every=map_every, serial=serial)
 
 
 @app.command()
@@ -229,6 +236,9 @@ def study(
     dry: bool = typer.Option(True, "--dry/--no-dry", help="Also run the dry Archard baseline."),
     verify_table: bool = typer.Option(True, "--verify/--no-verify",
                                       help="Put the verification table in the report."),
+    serial: bool = typer.Option(False, "--serial",
+                                help="March a cycle's segments (numerics.cycle_segments) one "
+                                     "after the other in this process (the same result)."),
 ) -> None:
     """The pre-worn cup study: spherical run, Gaussian fit (Eq. 3), pre-worn run, comparison.
 
@@ -254,7 +264,7 @@ def study(
     out.mkdir(parents=True, exist_ok=True)
 
     def runner(sc, d):
-        run_in_directory(sc, d, label=sc.name or "run")
+        run_in_directory(sc, d, label=sc.name or "run", processes=not serial)
 
     try:
         res = preworn_study(base, out, runner, with_dry=dry, log=typer.echo)

@@ -674,9 +674,23 @@ class Numerics(_Model):
         description="solve a step's Newton systems only on the cells whose residual is not "
                     "negligible, with a preconditioner factorised there afresh (the same "
                     "tolerances; fewer Krylov products and factorisations); true or false")
+    cycle_segments: Int = _f(
+        2, ge=1, le=64,
+        description="a wear update's cycle is marched in this many ranges of steps at once, "
+                    "each from its own start film, and re-run where the ranges' ends and "
+                    "starts differ by more than the periodicity tolerance (one process per "
+                    "range in hipwear run and study; the same result in one process); "
+                    "1 = one march of the whole cycle")
 
     @model_validator(mode="after")
     def _schedule(self) -> Numerics:
+        if 2 * self.cycle_segments > self.steps_per_cycle and (
+                "cycle_segments" in self.model_fields_set):
+            raise _FieldProblem(
+                "cycle_segments", self.cycle_segments,
+                f"must be <= numerics.steps_per_cycle / 2 = {self.steps_per_cycle // 2!r} "
+                "(two steps per range at least)",
+            )
         if self.total_cycles < self.cycles_per_update:
             raise _FieldProblem(
                 "total_cycles", self.total_cycles,
@@ -693,6 +707,12 @@ class Numerics(_Model):
     @property
     def n_updates(self) -> int:
         return len(self.update_cycles)
+
+    @property
+    def segments(self) -> int:
+        """The ranges a cycle is marched in: ``cycle_segments``, at most one per two steps
+        (the default on a cycle of fewer steps)."""
+        return max(1, min(self.cycle_segments, self.steps_per_cycle // 2))
 
 
 # --------------------------------------------------------------------------------------------

@@ -65,11 +65,14 @@ def _fields(st) -> dict:
 
 
 def run_in_directory(scenario: Scenario, out: Path, state=None, map_every: int = 1,
-                     resume: bool = True, progress: bool = True, label: str | None = None):
+                     resume: bool = True, progress: bool = True, label: str | None = None,
+                     processes: bool = True):
     """Run ``scenario`` in ``out`` to the end, checkpointing after every update.
 
     With ``resume`` and no ``state`` given, a checkpoint of the same scenario in ``out`` is
-    continued. Returns the final :class:`~hipwear.simulation.SimulationState`.
+    continued. With ``processes``, segments 1.. of each update's cycle
+    (``numerics.cycle_segments``) are marched in processes of their own (the same result).
+    Returns the final :class:`~hipwear.simulation.SimulationState`.
     """
     from .model import build_model
     from .simulation import Simulation, load_checkpoint, save_checkpoint
@@ -78,7 +81,7 @@ def run_in_directory(scenario: Scenario, out: Path, state=None, map_every: int =
     out.mkdir(parents=True, exist_ok=True)
     h = scenario_hash(scenario)
     model = build_model(scenario)
-    sim = Simulation(model, map_every=map_every)
+    sim = Simulation(model, map_every=map_every, processes=processes)
     ck = out / "checkpoint.npz"
     if state is None and resume and ck.exists():
         state = load_checkpoint(ck, h)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -43,10 +44,17 @@ import numpy as np
 from . import wear as wear_mod
 from .config import override_scenario
 from .grid import interpolate
-from .lubrication.cycle import CycleResult, run_periodic_cycle
+from .lubrication.cycle import (
+    CycleResult,
+    run_periodic_cycle,
+    run_segment,
+    run_segmented_cycle,
+    segment_bounds,
+)
 from .lubrication.ehl import ConvergenceError, StepInput
 from .model import Model, build_model, cycle_settings
 from .results import atomic_write, load_peaks, ml_section
+from .workers import SegmentPool
 
 __all__ = [
     "SimulationState",
@@ -124,9 +132,17 @@ class Simulation:
     """The wear evolution of one scenario (``Simulation(model).run()``)."""
 
     def __init__(self, model: Model, map_every: int = 1, keep_preconditioners: bool = True,
-                 coarse_start: int = COARSE_START):
+                 coarse_start: int = COARSE_START, processes: bool = False):
         self.model = model
         sc = model.scenario
+        # the ranges of steps a wear update's cycle is marched in (run_segmented_cycle), and
+        # whether segments 1.. run in processes of their own (hipwear.workers; the same result)
+        self.bounds = segment_bounds(model.samples.n_steps, sc.numerics.segments)
+        # (a daemonic process, such as a multiprocessing pool's worker, may not start any)
+        self.processes = (bool(processes) and len(self.bounds) > 1
+                          and not multiprocessing.current_process().daemon)
+        self._pool = None
+        self._pool_live = None  # the preconditioners the pool's processes were given
         self.map_every = max(1, int(map_every))
         self.keep_preconditioners = bool(keep_preconditioners)
         # the coarsest mesh (cells per direction) of the first update's coarse-to-fine start;
@@ -183,6 +199,18 @@ class Simulation:
             # the first update: from the periodic cycle of a coarser mesh where there is one
             # (first_cycle), else from a cold steady solve and a start-up march
             cyc = first_cycle(m, h_static, settings, self.coarse_start)
+        elif len(self.bounds) > 1:
+            def local(task):
+                return run_segment(m.solver, s.load, s.omega, s.dt, m.cold, settings, task)
+
+            if self._pool is not None:
+                def execute(tasks):
+                    return self._pool.execute(tasks, local)
+            else:
+                def execute(tasks):
+                    return [local(t) for t in tasks]
+            cyc = run_segmented_cycle(execute, s.n_steps, s.dt, h_static, prev, settings,
+                                      len(self.bounds))
         else:
             cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold, prev,
                                      settings)
@@ -199,14 +227,38 @@ class Simulation:
         stored matrices are factorised (or the store cleared). Called by :meth:`step`; a
         benchmark calls it first to keep those factorisations out of its timing."""
         solver = self.model.solver
+        lubricated = not isinstance(self.law, wear_mod.ArchardLaw)
+        if self.processes and self._pool is None and lubricated and state.warm_p is not None:
+            # a lubricated update after the first: the segments' processes (hipwear.workers)
+            self._pool = SegmentPool(self.model.scenario, self.bounds)
+            self._pool_live = None
         if not self._carrying:
             solver.reset()
             self._live = None
+            if self._pool is not None:
+                self._pool.restore({})
+                self._pool_live = None
+            return
+        stored = state.preconditioners or {}
+        if self._pool is not None:
+            # this process keeps the preconditioners of segment 0's instants only
+            own = self._pool.slots(0)
+            if state.preconditioners is None or state.preconditioners is not self._pool_live:
+                self._pool.restore(stored)  # the processes factorise theirs meanwhile
+                self._pool_live = state.preconditioners
+            else:
+                self._pool.trim()
+            if state.preconditioners is not None and state.preconditioners is self._live:
+                solver.keep_slots(own)
+                solver.trim_memory()
+            else:
+                solver.restore({k: v for k, v in stored.items() if k in own})
+                self._live = state.preconditioners
             return
         if state.preconditioners is not None and state.preconditioners is self._live:
             solver.trim_memory()  # what the last update's refreshes freed (NOTES.md)
             return
-        solver.restore(state.preconditioners or {})
+        solver.restore(stored)
         self._live = state.preconditioners
 
     def _dry_cycle(self, state: SimulationState, h_static: np.ndarray):
@@ -315,6 +367,13 @@ class Simulation:
         if self._carrying and not dry and not rec["final"]:
             # (a finished run's checkpoint carries none: no update follows it)
             pre = m.solver.stored_preconditioners()
+            if self._pool is not None:
+                # the processes' instants: as they were given them, and what they changed
+                own = self._pool.slots(0)
+                pre = {**{k: v for k, v in (state.preconditioners or {}).items()
+                          if k not in own}, **self._pool.changed(), **pre}
+                pre = dict(sorted(pre.items()))
+                self._pool_live = pre
         self._live = pre
         seconds = time.perf_counter() - t0
         rec["seconds"] = seconds
@@ -328,13 +387,30 @@ class Simulation:
 
     def run(self, state: SimulationState | None = None,
             on_update: Callable[[SimulationState], None] | None = None) -> SimulationState:
-        """Run (or continue) to the total cycles."""
+        """Run (or continue) to the total cycles; the segments' processes end with it."""
         state = state or self.initial_state()
-        while state.updates_done < self.n_updates:
-            state = self.step(state)
-            if on_update is not None:
-                on_update(state)
+        try:
+            while state.updates_done < self.n_updates:
+                state = self.step(state)
+                if on_update is not None:
+                    on_update(state)
+        finally:
+            self.close()
         return state
+
+    def worker_counts(self) -> dict:
+        """Deformation evaluations and factorisations in the segments' processes so far
+        (instrumentation for the benchmarks; zeros without processes)."""
+        if self._pool is None:
+            return dict(deformations=0, factorizations=0, local_factorizations=0)
+        return self._pool.counts()
+
+    def close(self) -> None:
+        """End the segments' processes (a later update starts them again)."""
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
+            self._pool_live = None
 
 
 def coarse_start_cycle(model: Model, coarsest: int = COARSE_START,

@@ -546,7 +546,8 @@ def _simulate(sc: Scenario, d: Path, h: str, figures: bool, map_every: int) -> N
     if figures:
         from .runs import run_in_directory
 
-        run_in_directory(sc, d, map_every=map_every, progress=False)
+        # one process per sweep point: the worker's cores are the sweep's
+        run_in_directory(sc, d, map_every=map_every, progress=False, processes=False)
         return
     from .model import build_model
     from .results import history_csv, simulation_dataset, write_dataset

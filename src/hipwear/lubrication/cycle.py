@@ -49,7 +49,9 @@ import numpy as np
 
 from .ehl import ConvergenceError, EHLSolver, StepInput, StepSolution
 
-__all__ = ["CycleSettings", "CycleResult", "run_cycle", "run_periodic_cycle", "state_change"]
+__all__ = ["CycleSettings", "CycleResult", "SegmentRun", "SegmentTask", "run_cycle",
+           "run_periodic_cycle", "run_segment", "run_segmented_cycle", "segment_bounds",
+           "state_change"]
 
 
 @dataclass(frozen=True)
@@ -159,34 +161,57 @@ def run_cycle(
     """
     settings = settings or CycleSettings()
     n = len(load)
-    sols: list[StepSolution] = []
     if previous is None:
         # start-up: the steady solution at t_0 (no squeeze term), then the first step from it
         steady = solver.solve_cold(
             StepInput(load=load[0], omega=omega[0], h_static=_static_at(h_static, 0)), *cold,
             startup=True,
         )
-        h_prev = steady.h
-        guess: StepSolution | None = steady
-    else:
-        h_prev = previous.h[-1]
-        guess = None
-    h_start = h_prev
+        sols, _, _ = _march(solver, load, omega, dt, h_static, 0, n, steady.h, None, settings,
+                            cold, progress, first_guess=steady)
+        return _collect(sols, dt, h_start=steady.h, steps_solved=n)
+    h_start = previous.h[-1]
+    sols, joined, gap = _march(solver, load, omega, dt, h_static, 0, n, h_start, previous,
+                               settings, cold, progress, join=join)
+    if joined is not None:
+        return _splice(_collect(sols, dt), previous, joined, h_start, gap)
+    return _collect(sols, dt, h_start=h_start, steps_solved=n)
+
+
+def _march(solver: EHLSolver, load, omega, dt: float, h_static: np.ndarray, k0: int, k1: int,
+           h_in: np.ndarray, warm, settings: CycleSettings, cold: tuple[float, float],
+           progress: Callable[[int, int], None] | None = None, join: float | None = None,
+           first_guess: StepSolution | None = None):
+    """Steps ``k0..k1−1`` of the cycle, the squeeze term of step ``k0`` from the film ``h_in``.
+
+    ``warm`` (``p``, ``e``, ``h`` of those steps, indexed from ``k0``) warm-starts each step
+    (with the predictor, module docstring); without it each step starts from the one before
+    (``first_guess`` for step ``k0``). ``h_static`` is indexed by the absolute step (one
+    array for all steps, or ``(n, nθ, nφ)``). With ``join`` the march stops after the first
+    step before ``k1 − 1`` whose film equals ``warm.h`` of that step within ``join`` (module
+    docstring). Returns the solved steps, the index (from ``k0``) of the step it joined after
+    (or None) and the junction difference."""
+    n = len(load)
+    sols: list[StepSolution] = []
+    h_prev = h_in
+    guess = first_guess
     prev_inp: StepInput | None = None
-    for k in range(n):
+    for k in range(k0, k1):
+        i = k - k0
         inp = StepInput(load=np.asarray(load[k], float), omega=np.asarray(omega[k], float),
                         h_static=_static_at(h_static, k), h_old=h_prev, dt=dt)
-        if previous is not None:
+        if warm is not None:
             if settings.predictor and sols:
                 # the correction step k−1 needed, carried to step k (module docstring)
-                guess = _PrevStep(previous.p[k] + (sols[-1].p - previous.p[k - 1]),
-                                  previous.e[k] + (sols[-1].e - previous.e[k - 1]))
+                guess = _PrevStep(warm.p[i] + (sols[-1].p - warm.p[i - 1]),
+                                  warm.e[i] + (sols[-1].e - warm.e[i - 1]))
             else:
-                guess = _PrevStep(previous.p[k], previous.e[k])
-        if prev_inp is None and previous is not None:
-            prev_inp = StepInput(load=np.asarray(load[k - 1], float),
-                                 omega=np.asarray(omega[k - 1], float),
-                                 h_static=_static_at(h_static, n - 1), h_old=None, dt=dt)
+                guess = _PrevStep(warm.p[i], warm.e[i])
+            if prev_inp is None:
+                prev_inp = StepInput(load=np.asarray(load[k - 1], float),
+                                     omega=np.asarray(omega[k - 1], float),
+                                     h_static=_static_at(h_static, (k - 1) % n), h_old=None,
+                                     dt=dt)
         sol = _solve_step(solver, inp, guess, cold, settings, prev_inp, slot=k)
         sols.append(sol)
         h_prev = sol.h
@@ -194,13 +219,13 @@ def run_cycle(
         prev_inp = inp
         if progress is not None:
             progress(k + 1, n)
-        if join is not None and previous is not None and k < n - 1:
-            gap = float(np.max(np.abs(sol.h - previous.h[k]) / sol.h))
+        if join is not None and warm is not None and k < k1 - 1:
+            gap = float(np.max(np.abs(sol.h - warm.h[i]) / sol.h))
             if gap <= join:
                 if progress is not None:
                     progress(n, n)
-                return _splice(_collect(sols, dt), previous, k, h_start, gap)
-    return _collect(sols, dt, h_start=h_start, steps_solved=n)
+                return sols, i, gap
+    return sols, None, math.nan
 
 
 _PER_STEP = ("p", "h", "e", "h_min", "h_central", "p_max", "load_residual", "iterations",
@@ -218,11 +243,13 @@ def _splice(new: CycleResult, old: CycleResult, k: int, h_start: np.ndarray,
 
 
 class _PrevStep:
-    """The (p, e) of a stored step, used as a warm start."""
+    """The (p, e) of a stored step, used as a warm start (and the film ``h`` of stored steps
+    a march may join)."""
 
-    def __init__(self, p, e):
+    def __init__(self, p, e, h=None):
         self.p = p
         self.e = e
+        self.h = h
 
 
 def _collect(sols: list[StepSolution], dt: float, **kw) -> CycleResult:
@@ -301,3 +328,159 @@ def run_periodic_cycle(
     return CycleResult(**{**cur.__dict__, "cycles": cycles,
                           "periodicity_change": history[-1] if history else math.nan,
                           "history": tuple(history), "steps_solved": solved})
+
+
+# --- a cycle in segments ---------------------------------------------------------------------
+def segment_bounds(n: int, segments: int) -> tuple[tuple[int, int], ...]:
+    """``segments`` contiguous ranges of steps ``[k0, k1)`` covering ``0..n−1``, as equal as
+    the step count allows."""
+    if isinstance(segments, bool) or not isinstance(segments, int | np.integer) or not (
+            1 <= segments <= n):
+        raise ValueError(f"segments = {segments!r}: must be an integer from 1 to the "
+                         f"{n} steps of the cycle")
+    cuts = [(s * n) // segments for s in range(segments + 1)]
+    return tuple((cuts[s], cuts[s + 1]) for s in range(segments))
+
+
+class _Window:
+    """Per-step static films of steps ``k0 − 1 .. k1 − 1`` (the step before a segment and the
+    segment's own), indexed by the absolute step: what a segment's march reads of
+    ``h_static`` (its own steps, and the step before for a sub-stepped first step)."""
+
+    ndim = 3
+
+    def __init__(self, h_static: np.ndarray, k0: int, k1: int):
+        n = len(h_static)
+        self.n, self.k0 = n, k0
+        self.data = np.ascontiguousarray(h_static[[(k0 - 1) % n, *range(k0, k1)]])
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        return self.data[(k - self.k0 + 1) % self.n]
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentTask:
+    """One march of :func:`run_segment`: steps ``k0..k1−1``, the squeeze term of step ``k0``
+    from the film ``h_in``, each step warm-started from ``warm_p``/``warm_e`` (the same
+    steps of an earlier solution, indexed from ``k0``); with ``join``, ``warm_h`` is the film
+    of a solution on the same surfaces that the march may join (module docstring).
+    ``h_static``: one array for all steps, or the steps ``k0 − 1 .. k1 − 1`` (``(k1 − k0 + 1,
+    nθ, nφ)``)."""
+
+    k0: int
+    k1: int
+    h_in: np.ndarray
+    warm_p: np.ndarray
+    warm_e: np.ndarray
+    warm_h: np.ndarray
+    h_static: np.ndarray
+    join: float | None = None
+
+    @classmethod
+    def of(cls, k0: int, k1: int, h_in: np.ndarray, warm: CycleResult | _PrevStep,
+           h_static: np.ndarray, join: float | None = None, local: bool = False):
+        """The task of steps ``k0..k1−1`` from a whole-cycle ``warm`` (``local``: ``warm`` is
+        already the segment's own) and the whole-cycle ``h_static``."""
+        sl = slice(None) if local else slice(k0, k1)
+        hs = h_static if h_static.ndim == 2 else _Window(h_static, k0, k1).data
+        return cls(k0, k1, h_in, np.asarray(warm.p)[sl], np.asarray(warm.e)[sl],
+                   np.asarray(warm.h)[sl], hs, join)
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentRun:
+    """What :func:`run_segment` solved: the steps (a :class:`CycleResult` of them, from
+    ``k0``), the step (from ``k0``) it joined the warm solution after, and the junction
+    difference."""
+
+    steps: CycleResult
+    joined_at: int | None
+    gap: float
+
+
+def run_segment(solver: EHLSolver, load: np.ndarray, omega: np.ndarray, dt: float,
+                cold: tuple[float, float], settings: CycleSettings,
+                task: SegmentTask) -> SegmentRun:
+    """March one segment of a cycle (:class:`SegmentTask`); a pure function of the task and
+    of the solver's preconditioners for the segment's instants (``slot = k``)."""
+    hs = task.h_static
+    if hs.ndim == 3:
+        win = _Window.__new__(_Window)
+        win.n, win.k0, win.data = len(load), task.k0, hs
+        hs = win
+    warm = _PrevStep(task.warm_p, task.warm_e, task.warm_h)
+    sols, joined, gap = _march(solver, load, omega, dt, hs, task.k0, task.k1, task.h_in, warm,
+                               settings, cold, join=task.join)
+    return SegmentRun(_collect(sols, dt), joined, gap)
+
+
+def run_segmented_cycle(
+    execute: Callable[[list[SegmentTask]], list[SegmentRun]],
+    n: int,
+    dt: float,
+    h_static: np.ndarray,
+    previous: CycleResult,
+    settings: CycleSettings | None = None,
+    segments: int = 2,
+) -> CycleResult:
+    """:func:`run_periodic_cycle` from a previous cycle, the cycle cut into ``segments``
+    ranges of steps that are marched independently of each other, each from its own start
+    film, so that ``execute`` may march them at the same time (one process per segment:
+    :mod:`hipwear.workers`); ``execute(tasks)`` returns :func:`run_segment` of each task.
+
+    A segment starts (squeeze term of its first step) from the film of the step before it in
+    ``previous``, and each step from the same instant of ``previous`` (the warm start of every
+    later cycle, DESIGN §3.7). Then, as for a whole cycle, the state each segment ends in is
+    compared with the one its successor started from (the last segment's successor is the
+    first: the cycle is periodic), ``max_i |h_end,i − h_start,i| / h_start,i``; a segment
+    whose start is off by more than the tolerance is re-run from its predecessor's end, and
+    that re-run joins the segment's last solution as soon as a step's film equals it within
+    the tolerance (module docstring), keeping its end. The cycle is periodic when no start is
+    off by more than the tolerance; its change is the largest start difference or junction
+    difference. With one segment this is :func:`run_periodic_cycle` step for step
+    (``tests/test_cycle.py``). Every re-run is on the same surfaces, so the contraction
+    argument of the module docstring holds at each junction: the result differs from a
+    sequential march by about the tolerance. ``cycles`` counts rounds (the segments marched
+    together), ``steps_solved`` all steps solved in all segments.
+    """
+    settings = settings or CycleSettings()
+    tol = settings.periodicity_tolerance
+    bounds = segment_bounds(n, segments)
+    S = len(bounds)
+    h_in = [np.asarray(previous.h[k0 - 1]) for k0, _ in bounds]
+    runs = execute([SegmentTask.of(k0, k1, h_in[s], previous, h_static)
+                    for s, (k0, k1) in enumerate(bounds)])
+    res = [r.steps for r in runs]
+    gaps: list[float | None] = [None] * S
+    solved = sum(r.steps.n_steps for r in runs)
+    history: list[float] = []
+    rounds = 1
+    while True:
+        off = [float(np.max(np.abs(res[s - 1].h[-1] - h_in[s]) / h_in[s])) for s in range(S)]
+        change = max(max(o, g if g is not None else 0.0) for o, g in zip(off, gaps))
+        history.append(change)
+        if change <= tol:
+            break
+        if rounds >= settings.max_cycles:
+            raise ConvergenceError(
+                f"the gait cycle did not become periodic in {rounds} rounds of its {S} "
+                f"segments (tolerance {tol:g})", history, dict(steps=n, dt=dt, segments=S))
+        redo = [s for s in range(S) if off[s] > tol]
+        for s in redo:
+            h_in[s] = res[s - 1].h[-1]
+        runs = execute([SegmentTask.of(*bounds[s], h_in[s], res[s], h_static,
+                                       join=tol if settings.join else None, local=True)
+                        for s in redo])
+        for s, r in zip(redo, runs):
+            solved += r.steps.n_steps
+            if r.joined_at is not None:
+                res[s] = _splice(r.steps, res[s], r.joined_at, h_in[s], r.gap)
+                gaps[s] = r.gap
+            else:
+                res[s] = r.steps
+                gaps[s] = None
+        rounds += 1
+    fields = {f: np.concatenate([np.asarray(getattr(r, f)) for r in res]) for f in _PER_STEP}
+    return CycleResult(time=np.arange(n) * dt, dt=dt, h_start=h_in[0], cycles=rounds,
+                       periodicity_change=history[-1], history=tuple(history),
+                       steps_solved=solved, **fields)

@@ -35,6 +35,7 @@ factorisation loses. The convergence test stays on the whole mesh.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 import time
 from collections.abc import Callable
@@ -63,6 +64,7 @@ class ConvergenceError(RuntimeError):
     """A step did not converge. Carries the residual history and the step's inputs."""
 
     def __init__(self, message: str, history: list[float], inputs: dict):
+        self.message = message
         self.history = list(history)
         self.inputs = inputs
         hist = ", ".join(f"{r:.3e}" for r in history[-12:])
@@ -70,6 +72,10 @@ class ConvergenceError(RuntimeError):
             f"{message}; residual history (last {min(len(history), 12)}): [{hist}]; "
             f"inputs: {_fmt_inputs(inputs)}"
         )
+
+    def __reduce__(self):
+        # what a segment's process raises reaches the main process whole (hipwear.workers)
+        return (type(self), (self.message, self.history, self.inputs))
 
 
 def _fmt_inputs(inputs: dict) -> str:
@@ -345,6 +351,9 @@ class _ILU0:
         return x.reshape(b.shape)
 
 
+_SERIAL = itertools.count()  # tells one factorisation from another (EHLSolver.slot_versions)
+
+
 class _Preconditioner:
     """LU of the sparse approximate Jacobian, bordered with the three load rows; with
     ``factor = "ilu0"`` its incomplete LU without fill instead (local steps, session 23)."""
@@ -352,6 +361,7 @@ class _Preconditioner:
     def __init__(self, m_pp: sp.csr_matrix, e_cols: np.ndarray, g_rows: np.ndarray,
                  right: sp.csr_matrix | None = None, factor: str = "lu"):
         self.m_pp = m_pp  # kept: what the factorisation is rebuilt from (EHLSolver.restore)
+        self.serial = next(_SERIAL)
         self.e_cols = e_cols
         self.g_rows = g_rows
         self.n = m_pp.shape[0]
@@ -439,6 +449,19 @@ class EHLSolver:
         self._precond = None
         self._slots.clear()
         _release_freed_memory()
+
+    def keep_slots(self, slots) -> None:
+        """Forget the per-instant preconditioners of every slot not in ``slots`` (a process
+        that marches only some instants of the cycle; hipwear.workers)."""
+        keep = set(slots)
+        for slot in [k for k in self._slots if k not in keep]:
+            del self._slots[slot]
+        self._precond = None
+
+    def slot_versions(self) -> dict[int, tuple]:
+        """By slot, what tells whether its preconditioner changed since: the factorisation
+        and its baseline (a process reporting only what changed; hipwear.workers)."""
+        return {k: (pc.serial, pc.baseline) for k, pc in self._slots.items()}
 
     def trim_memory(self) -> None:
         """Return the memory of freed factorisations to the system (glibc), keeping the

@@ -417,3 +417,65 @@ def case_cycle_invariants() -> list[Row]:
             np.count_nonzero(~np.isfinite(cyc.p)) + np.count_nonzero(~np.isfinite(cyc.h))), 0.0),
     ]
     return rows
+
+
+@register("a ProSim cycle marched in segments")
+def case_cycle_segments() -> list[Row]:
+    """numerics.cycle_segments (lubrication.cycle.run_segmented_cycle): after a wear-like
+    change of the surfaces (the cycle's own wear pattern, 200 nm deep), the cycle marched in
+    1, 2 and 4 segments, each from its own start film, against the periodic cycle of whole
+    re-runs to 1e-6. One segment is the sequential march bit for bit. Every junction (the
+    sequential march has one, at the cycle's end) ends within the periodicity tolerance
+    (1e-3 here, the paper's), and each adds at most that to the films after it before the
+    march's contraction damps it, so with S segments each loaded cell's film agrees within
+    S × the tolerance, and the cycle's wear within 2.24 × that (λ^-2.24). Measured: 4.0e-4,
+    7.8e-4 and 1.3e-3 for 1, 2 and 4 segments (the last of 5 steps each)."""
+    from ..lubrication.cycle import (
+        CycleSettings,
+        run_periodic_cycle,
+        run_segment,
+        run_segmented_cycle,
+    )
+    from ..wear import WearLaw, wear_depth
+
+    model, cyc = prosim_cycle_invariants()
+    s = model.samples
+    solver = model.solver
+    w = model.scenario.wear
+    law = WearLaw(w.wear_coefficient, w.exponent, w.roughness, w.lambda_cutoff)
+    area = model.grid.cell_areas()
+
+    def depth(c):
+        return sum(wear_depth(law, c.p[k], solver.speed(s.omega[k]), c.h[k], s.dt)
+                   for k in range(c.n_steps))
+
+    d = depth(cyc)
+    worn = model.h_static() + d * (200e-9 / d.max())
+    tol = 1e-3
+    st = CycleSettings(periodicity_tolerance=tol)
+    solver.reset()
+    exact = run_periodic_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, cyc,
+                               CycleSettings(periodicity_tolerance=1e-6, join=False,
+                                             max_cycles=40))
+    solver.reset()
+    one = run_periodic_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, cyc, st)
+    w_exact = float(np.sum(depth(exact) * area))
+    loaded = exact.p > 0
+
+    def execute(tasks):
+        return [run_segment(solver, s.load, s.omega, s.dt, model.cold, st, t) for t in tasks]
+
+    rows = []
+    for segments in (1, 2, 4):
+        solver.reset()
+        seg = run_segmented_cycle(execute, s.n_steps, s.dt, worn, cyc, st, segments)
+        tag = f"{segments} segment{'s' if segments > 1 else ''}"
+        if segments == 1:
+            rows.append(Row.check("cycle segments", "1 segment: max |h − h_sequential| "
+                                  "(bit for bit)", float(np.max(np.abs(seg.h - one.h))), 0.0))
+        rows.append(Row.check("cycle segments", f"{tag}: max loaded |h − h_periodic|/h",
+                              float(np.max(np.abs(seg.h - exact.h)[loaded]
+                                           / exact.h[loaded])), segments * tol))
+        rows.append(Row.compare("cycle segments", f"{tag}: cup wear per cycle", w_exact,
+                                float(np.sum(depth(seg) * area)), 2.24 * segments * tol))
+    return rows

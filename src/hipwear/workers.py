@@ -1,0 +1,219 @@
+"""Processes that march the segments of a wear update's cycle at the same time.
+
+A wear update's cycle is cut into ``numerics.cycle_segments`` ranges of steps
+(:func:`hipwear.lubrication.cycle.run_segmented_cycle`), each marched from its own start
+film. :class:`SegmentPool` gives every segment but the first its own process, which keeps the
+solver's per-instant preconditioners of its segment's instants from one update to the next;
+the first segment is marched by the calling process, with its own solver, meanwhile. A
+segment's march is a pure function of its task and of the preconditioners of its instants
+(``lubrication.cycle.run_segment``), so the result is the same, bit for bit, whether the
+segments run in these processes or one after the other in one process
+(``tests/test_workers.py``).
+
+The processes are started with ``spawn`` (a fresh interpreter that builds the scenario's
+model; no state inherited from a process that may run threads) and end when the pool is
+closed or the process that owns the pool ends (their end of the pipe closes). The messages:
+
+* ``("restore", stored)``: factorise these stored preconditioners (``EHLSolver.restore``);
+  no answer (an error is reported with the next answer);
+* ``("run", task)``: march the task; answers ``("ok", SegmentRun, counts)`` or
+  ``("error", exception, counts)``;
+* ``("changed",)``: answers the stored form of the preconditioners made or changed since
+  the last ``restore`` or ``changed`` (``EHLSolver.stored_preconditioners``), by slot;
+* ``("trim",)``, ``("stop",)``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import pickle
+
+__all__ = ["SegmentPool", "WorkerError"]
+
+
+class WorkerError(RuntimeError):
+    """A segment's process failed outside the solver (it died, or its answer was lost)."""
+
+
+def _serve(conn, scenario) -> None:
+    """The loop of one segment's process (module docstring)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from .lubrication.cycle import run_segment
+    from .model import build_model, cycle_settings
+
+    model = build_model(scenario)
+    solver = model.solver
+    s = model.samples
+    settings = cycle_settings(scenario)
+    count = [0]
+    deform = solver.deform
+
+    def counted(x):
+        count[0] += 1
+        return deform(x)
+
+    solver.deform = counted  # the deformation evaluations, reported with every answer
+    sent: dict[int, tuple] = {}
+    pending: BaseException | None = None
+
+    def counts():
+        return dict(deformations=count[0], factorizations=solver.factorizations,
+                    local_factorizations=solver.local_factorizations)
+
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return  # the owner is gone
+        kind = msg[0]
+        if kind == "stop":
+            return
+        if kind == "restore":
+            try:
+                solver.restore(msg[1])
+            except Exception as exc:  # noqa: BLE001 (reported with the next answer)
+                pending = exc
+            sent = solver.slot_versions()
+        elif kind == "trim":
+            solver.trim_memory()
+        elif kind == "changed":
+            now = solver.slot_versions()
+            stored = solver.stored_preconditioners()
+            conn.send({k: stored[k] for k, m in now.items() if sent.get(k) != m})
+            sent = now
+        elif kind == "run":
+            if pending is not None:
+                exc, pending = pending, None
+                _send(conn, ("error", exc, counts()))
+                continue
+            try:
+                run = run_segment(solver, s.load, s.omega, s.dt, model.cold, settings, msg[1])
+            except Exception as exc:  # noqa: BLE001 (re-raised by the owner)
+                _send(conn, ("error", exc, counts()))
+            else:
+                conn.send(("ok", run, counts()))
+
+
+def _send(conn, msg) -> None:
+    try:
+        pickle.dumps(msg[1])
+    except Exception:  # noqa: BLE001
+        msg = (msg[0], RuntimeError(repr(msg[1])), msg[2])
+    conn.send(msg)
+
+
+class SegmentPool:
+    """One process for each of the segments ``1..segments−1`` of ``scenario``'s cycle.
+
+    :meth:`execute` marches a list of tasks: those of segment 0 with ``local`` (the caller's
+    own solver), the others in their processes, all at the same time."""
+
+    def __init__(self, scenario, bounds):
+        self.bounds = tuple(bounds)
+        ctx = mp.get_context("spawn")
+        self._conns = []
+        self._procs = []
+        for _ in self.bounds[1:]:
+            ours, theirs = ctx.Pipe()
+            proc = ctx.Process(target=_serve, args=(theirs, scenario), daemon=True,
+                               name="hipwear-segment")
+            proc.start()
+            theirs.close()
+            self._conns.append(ours)
+            self._procs.append(proc)
+        self._counts = [dict(deformations=0, factorizations=0, local_factorizations=0)
+                        for _ in self._procs]
+
+    # --- the owner's side ------------------------------------------------------------------
+    def segment_of(self, k0: int) -> int:
+        for s, (a, _) in enumerate(self.bounds):
+            if a == k0:
+                return s
+        raise ValueError(f"no segment starts at step {k0}; segments {self.bounds}")
+
+    def slots(self, s: int) -> range:
+        return range(*self.bounds[s])
+
+    def restore(self, stored: dict) -> None:
+        """Each process factorises the stored preconditioners of its own instants (``{}``:
+        it forgets its preconditioners). Does not wait for it."""
+        for s in range(1, len(self.bounds)):
+            r = self.slots(s)
+            self._send(s, ("restore", {k: v for k, v in stored.items() if k in r}))
+
+    def trim(self) -> None:
+        for s in range(1, len(self.bounds)):
+            self._send(s, ("trim",))
+
+    def changed(self) -> dict:
+        """The stored form of the preconditioners the processes made or changed since the
+        last :meth:`restore` or :meth:`changed`, by slot."""
+        out: dict = {}
+        for s in range(1, len(self.bounds)):
+            self._send(s, ("changed",))
+        for s in range(1, len(self.bounds)):
+            out.update(self._recv(s))
+        return out
+
+    def execute(self, tasks, local):
+        """:func:`~hipwear.lubrication.cycle.run_segment` of each task, in order: segment
+        0's by ``local(task)`` in this process, the others in theirs, at the same time.
+        An error in any (the first in segment order) is raised after all have answered."""
+        owners = [self.segment_of(t.k0) for t in tasks]
+        for s, t in zip(owners, tasks):
+            if s:
+                self._send(s, ("run", t))
+        out: list = [None] * len(tasks)
+        errors: list = []
+        for i, (s, t) in enumerate(zip(owners, tasks)):
+            if not s:
+                try:
+                    out[i] = local(t)
+                except Exception as exc:  # noqa: BLE001 (raised below, in segment order)
+                    errors.append((s, exc))
+        for i, s in enumerate(owners):
+            if s:
+                kind, value, counts = self._recv(s)
+                self._counts[s - 1] = counts
+                if kind == "ok":
+                    out[i] = value
+                else:
+                    errors.append((s, value))
+        if errors:
+            raise min(errors, key=lambda x: x[0])[1]
+        return out
+
+    def counts(self) -> dict:
+        """Deformation evaluations and factorisations of all the processes so far."""
+        keys = ("deformations", "factorizations", "local_factorizations")
+        return {k: sum(c[k] for c in self._counts) for k in keys}
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(("stop",))
+            except (OSError, ValueError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.terminate()
+        for conn in self._conns:
+            conn.close()
+        self._conns, self._procs = [], []
+
+    # --- the pipes -------------------------------------------------------------------------
+    def _send(self, s: int, msg) -> None:
+        try:
+            self._conns[s - 1].send(msg)
+        except (OSError, ValueError) as exc:
+            raise WorkerError(f"the process of cycle segment {s} is gone ({exc})") from exc
+
+    def _recv(self, s: int):
+        try:
+            return self._conns[s - 1].recv()
+        except (EOFError, OSError) as exc:
+            proc = self._procs[s - 1]
+            raise WorkerError(f"the process of cycle segment {s} ended (exit code "
+                              f"{proc.exitcode}) before it answered") from exc

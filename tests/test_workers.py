@@ -1,0 +1,138 @@
+"""The segments' processes (hipwear.workers): the same answer as one process, loud failures."""
+
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from hipwear.config import scenario_from_dict
+from hipwear.lubrication.cycle import SegmentTask, segment_bounds
+from hipwear.lubrication.ehl import ConvergenceError
+from hipwear.model import build_model
+from hipwear.simulation import Simulation
+from hipwear.workers import SegmentPool, WorkerError
+
+TINY = {"name": "tiny-segments",
+        "numerics": {"n_theta": 16, "n_phi": 16, "steps_per_cycle": 8, "cycle_segments": 2,
+                     "cycles_per_update": 250_000, "total_cycles": 1_000_000}}
+
+
+def _steps(processes: bool, n: int = 3):
+    sim = Simulation(build_model(scenario_from_dict(TINY)), processes=processes)
+    st = sim.initial_state()
+    try:
+        for _ in range(n):
+            st = sim.step(st)
+        counts = sim.worker_counts()
+    finally:
+        sim.close()
+    return sim, st, counts
+
+
+def test_processes_give_the_one_process_answer_bit_for_bit():
+    """Segment 1 of every update after the first in its own process, against both segments
+    in this process: the same surfaces, cycles and stored preconditioners (a resumed run
+    refactorises those, so it needs them exact), and the process did the work."""
+    _, a, counts = _steps(True)
+    sim_b, b, none = _steps(False)
+    assert counts["deformations"] > 0 and counts["factorizations"] > 0
+    assert none == dict(deformations=0, factorizations=0, local_factorizations=0)
+    assert np.array_equal(a.w_cup, b.w_cup) and np.array_equal(a.w_head, b.w_head)
+    assert np.array_equal(a.warm_h, b.warm_h) and np.array_equal(a.warm_p, b.warm_p)
+    assert [r["steps_solved"] for r in a.records] == [r["steps_solved"] for r in b.records]
+    assert sorted(a.preconditioners) == sorted(b.preconditioners) == list(range(8))
+    for slot, d in a.preconditioners.items():
+        assert sorted(d) == sorted(b.preconditioners[slot])
+        for key in d:
+            assert np.array_equal(d[key], b.preconditioners[slot][key]), (slot, key)
+    assert sim_b.bounds == segment_bounds(8, 2)
+
+
+def test_a_convergence_error_in_a_segment_process_reaches_the_caller_whole():
+    err = ConvergenceError("step 3 did not converge", [1.0, 0.5, 0.4], dict(dt=0.01))
+    back = pickle.loads(pickle.dumps(err))
+    assert type(back) is ConvergenceError and str(back) == str(err)
+    assert back.history == err.history and back.inputs == err.inputs
+    # a segment that cannot converge in one Newton iteration, marched in its process
+    d = {**TINY, "numerics": {**TINY["numerics"], "max_iterations": 1}}
+    sc = scenario_from_dict(d)
+    model = build_model(sc)
+    bounds = segment_bounds(8, 2)
+    pool = SegmentPool(sc, bounds)
+    try:
+        n = model.grid.shape
+        p0 = np.zeros((8, *n))
+        e0 = np.zeros((8, 3))
+        h0 = np.full((8, *n), sc.radial_clearance)
+        task = SegmentTask.of(4, 8, h0[3], _Warm(p0, e0, h0),
+                              np.broadcast_to(model.h_static(), (8, *n)))
+        with pytest.raises(ConvergenceError, match="residual history"):
+            pool.execute([task], local=None)
+        # the process is still there and answers the next task the same way
+        with pytest.raises(ConvergenceError):
+            pool.execute([task], local=None)
+    finally:
+        pool.close()
+
+
+class _Warm:
+    def __init__(self, p, e, h):
+        self.p, self.e, self.h = p, e, h
+
+
+def test_a_segment_process_that_dies_is_reported():
+    sc = scenario_from_dict(TINY)
+    pool = SegmentPool(sc, segment_bounds(8, 2))
+    try:
+        proc = pool._procs[0]
+        proc.kill()
+        proc.join(timeout=10)
+        with pytest.raises(WorkerError, match="segment 1"):
+            pool.changed()
+    finally:
+        pool.close()
+
+
+_ORPHAN = """
+import os, signal, sys
+from hipwear.config import scenario_from_dict
+from hipwear.lubrication.cycle import segment_bounds
+from hipwear.workers import SegmentPool
+if __name__ == "__main__":
+    pool = SegmentPool(scenario_from_dict({"numerics": {"n_theta": 16, "n_phi": 16,
+                                                        "steps_per_cycle": 8}}),
+                       segment_bounds(8, 4))
+    print(" ".join(str(p.pid) for p in pool._procs), flush=True)
+    os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return "\\tZ" not in next(x for x in f if x.startswith("State:"))
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_segment_processes_end_when_their_owner_is_killed(tmp_path):
+    """A run killed with SIGKILL leaves no segment process behind: each reads the end of its
+    pipe and stops."""
+    script = tmp_path / "owner.py"
+    script.write_text(_ORPHAN)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == -signal.SIGKILL
+    pids = [int(x) for x in out.stdout.split()]
+    assert len(pids) == 3
+    deadline = time.time() + 60
+    while time.time() < deadline and any(_alive(p) for p in pids):
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in pids)
+    assert os.getpid() not in pids
