@@ -306,10 +306,15 @@ class Simulation:
         # the solver's preconditioners as the state carries them (a dry state carries none:
         # its fall-back solves then start from none, as a resumed run would)
         self.prepare(state)
-        if dry:
-            cyc, p, h = self._dry_cycle(state, h_static)
-        else:
-            cyc, p, h = self._lubricated_cycle(state, h_static)
+        try:
+            if dry:
+                cyc, p, h = self._dry_cycle(state, h_static)
+            else:
+                cyc, p, h = self._lubricated_cycle(state, h_static)
+        except BaseException:
+            # the preconditioners have moved on from the state's: a retry refactorises them
+            self._live = self._pool_live = None
+            raise
         cw = wear_mod.cycle_wear(self.law, m.grid, self.head_sampler, p, h, m.samples.omega,
                                  m.samples.dt, cycles_done=state.cycles_done)
         if dry and self.law.running_in_cycles:

@@ -37,6 +37,14 @@ the last step of the cycle before, which makes the converged cycle periodic.
   change; a re-run that joins nowhere is a full cycle and its change is the one above. After a
   wear update this cuts the second cycle to its first few steps
   (``CycleSettings.join = False`` re-runs whole cycles; ``tests/test_cycle.py`` compares).
+* A cycle after a wear update may be marched in segments (:func:`run_segmented_cycle`,
+  ``numerics.cycle_segments``): each range of steps starts from the film of the step before
+  it in the warm-start cycle, so all can be marched at the same time, and a segment whose
+  start turns out off by more than the tolerance is re-run from its predecessor's end,
+  joining its last solution as above. Each junction adds at most the tolerance to the films
+  after it, so S segments agree with the periodic cycle within S × the tolerance
+  (``tests/test_cycle.py``, ``hipwear verify``). With one segment it is
+  :func:`run_periodic_cycle`.
 """
 
 from __future__ import annotations
@@ -349,10 +357,14 @@ class _Window:
 
     ndim = 3
 
-    def __init__(self, h_static: np.ndarray, k0: int, k1: int):
+    def __init__(self, data: np.ndarray, n: int, k0: int):
+        self.data, self.n, self.k0 = data, n, k0
+
+    @classmethod
+    def of(cls, h_static: np.ndarray, k0: int, k1: int) -> _Window:
+        """The window of steps ``k0 − 1 .. k1 − 1`` of a whole cycle's ``(n, nθ, nφ)``."""
         n = len(h_static)
-        self.n, self.k0 = n, k0
-        self.data = np.ascontiguousarray(h_static[[(k0 - 1) % n, *range(k0, k1)]])
+        return cls(np.ascontiguousarray(h_static[[(k0 - 1) % n, *range(k0, k1)]]), n, k0)
 
     def __getitem__(self, k: int) -> np.ndarray:
         return self.data[(k - self.k0 + 1) % self.n]
@@ -382,7 +394,7 @@ class SegmentTask:
         """The task of steps ``k0..k1−1`` from a whole-cycle ``warm`` (``local``: ``warm`` is
         already the segment's own) and the whole-cycle ``h_static``."""
         sl = slice(None) if local else slice(k0, k1)
-        hs = h_static if h_static.ndim == 2 else _Window(h_static, k0, k1).data
+        hs = h_static if h_static.ndim == 2 else _Window.of(h_static, k0, k1).data
         return cls(k0, k1, h_in, np.asarray(warm.p)[sl], np.asarray(warm.e)[sl],
                    np.asarray(warm.h)[sl], hs, join)
 
@@ -405,9 +417,10 @@ def run_segment(solver: EHLSolver, load: np.ndarray, omega: np.ndarray, dt: floa
     of the solver's preconditioners for the segment's instants (``slot = k``)."""
     hs = task.h_static
     if hs.ndim == 3:
-        win = _Window.__new__(_Window)
-        win.n, win.k0, win.data = len(load), task.k0, hs
-        hs = win
+        hs = _Window(hs, len(load), task.k0)
+    # no preconditioner chained from whatever this solver marched before (it matters only
+    # without per-instant preconditioners, SolverSettings.step_preconditioners = False)
+    solver.forget_chained()
     warm = _PrevStep(task.warm_p, task.warm_e, task.warm_h)
     sols, joined, gap = _march(solver, load, omega, dt, hs, task.k0, task.k1, task.h_in, warm,
                                settings, cold, join=task.join)

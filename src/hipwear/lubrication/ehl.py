@@ -450,6 +450,11 @@ class EHLSolver:
         self._slots.clear()
         _release_freed_memory()
 
+    def forget_chained(self) -> None:
+        """Forget the preconditioner the last solve used (the per-instant ones stay): the
+        next solve without a stored one for its slot factorises afresh."""
+        self._precond = None
+
     def keep_slots(self, slots) -> None:
         """Forget the per-instant preconditioners of every slot not in ``slots`` (a process
         that marches only some instants of the cycle; hipwear.workers)."""
