@@ -199,7 +199,9 @@ class Simulation:
             # the first update: from the periodic cycle of a coarser mesh where there is one
             # (first_cycle), else from a cold steady solve and a start-up march
             cyc = first_cycle(m, h_static, settings, self.coarse_start)
-        elif len(self.bounds) > 1:
+        else:
+            # in segments (one segment: run_periodic_cycle step for step), segments 1.. in
+            # their processes where there are some
             def local(task):
                 return run_segment(m.solver, s.load, s.omega, s.dt, m.cold, settings, task)
 
@@ -211,9 +213,6 @@ class Simulation:
                     return [local(t) for t in tasks]
             cyc = run_segmented_cycle(execute, s.n_steps, s.dt, h_static, prev, settings,
                                       len(self.bounds))
-        else:
-            cyc = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, h_static, m.cold, prev,
-                                     settings)
         return cyc, cyc.p, cyc.h
 
     @property

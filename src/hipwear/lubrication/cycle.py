@@ -475,9 +475,10 @@ def run_segmented_cycle(
         if change <= tol:
             break
         if rounds >= settings.max_cycles:
+            how = f"{rounds} cycles" if S == 1 else f"{rounds} rounds of its {S} segments"
             raise ConvergenceError(
-                f"the gait cycle did not become periodic in {rounds} rounds of its {S} "
-                f"segments (tolerance {tol:g})", history, dict(steps=n, dt=dt, segments=S))
+                f"the gait cycle did not become periodic in {how} (tolerance {tol:g})",
+                history, dict(steps=n, dt=dt, segments=S))
         redo = [s for s in range(S) if off[s] > tol]
         for s in redo:
             h_in[s] = res[s - 1].h[-1]
