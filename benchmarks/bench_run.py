@@ -145,7 +145,10 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
             print(f"{n}² update {len(done)}/{todo}: {row['s']:.1f} s, "
                   f"{row['deformations']} deformations, {row['factorizations']} "
                   f"factorisations ({row['local_factorizations']} local), "
-                  f"{st.records[-1].get('steps_solved')} steps; updates so far "
+                  f"{st.records[-1].get('steps_solved')} steps"
+                  + (f" (and {st.records[-1]['coarse_steps']} on the halved meshes)"
+                     if st.records[-1].get("coarse_steps") else "")
+                  + "; updates so far "
                   f"{sum(r['s'] for r in done):.0f} s", file=sys.stderr, flush=True)
     sim.close()  # the segments' processes (the work unit after is timed alone)
     times = [r["s"] for r in done]
@@ -168,6 +171,9 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
             "local_factorizations": local_factorizations,
             "cycles_to_periodic": [r["cycles_to_periodic"] for r in st.records],
             "steps_solved": steps, "late_step_wu": step_wu,
+            # the steps of the pre-cycles on the halved meshes (simulation.coarse_worn_cycle;
+            # their deformations are not counted above: another mesh's work unit)
+            "coarse_steps": [r.get("coarse_steps", 0) for r in st.records],
             "measured": measured, "run_s": total, "run_wu": total / wu,
             "n_updates": sim.n_updates, "updates_run": todo, "pieces": pieces,
             "numerics": numerics or {}, "segments": len(sim.bounds),
@@ -218,7 +224,9 @@ def main() -> None:
         print(f"{n}²{label}: WU {r['work_unit_s'] * 1e3:.3f} ms "
               f"(after: {r['work_unit_after_s'] * 1e3:.3f} ms); updates [{ups}{more}] s; "
               f"cycles per update: mean {sum(cyc) / len(cyc):.2f} (first {cyc[:6]}); "
-              f"steps solved per update: first {steps[:6]}; deformations "
+              f"steps solved per update: first {steps[:6]}; pre-cycles on the halved meshes "
+              f"in {sum(1 for c in r['coarse_steps'] if c)} updates "
+              f"({sum(r['coarse_steps'])} steps); deformations "
               f"{sum(dfm)} ({sum(dfm[-10:]) / len(dfm[-10:]):.0f} per update in the last "
               f"{len(dfm[-10:])}), factorisations {sum(fac)} (and "
               f"{sum(r['local_factorizations'])} local); a solved step of the last "

@@ -209,3 +209,26 @@ def test_bad_input_raises():
     for span in (0.0, 7.0):
         with pytest.raises(ValueError, match="phi_span"):
             SphereGrid(4, 4, R, phi_span=span)
+
+
+def test_restriction_is_exact_for_linear_fields_and_second_order_for_smooth_ones():
+    from hipwear.grid import restrict
+
+    fine, coarse = cup_grid(32, 24, 0.018), cup_grid(16, 12, 0.018)
+    th, ph = fine.mesh()
+    tc, pc = coarse.mesh()
+    # the mean of each 2×2 block sits at the coarse cell centre in (θ, φ)
+    lin = restrict(np.stack([1.0 + 2.0 * th - 0.5 * ph, 3.0 * ph]))
+    assert lin.shape == (2, 16, 12)
+    assert np.allclose(lin[0], 1.0 + 2.0 * tc - 0.5 * pc, rtol=0, atol=1e-13)
+    assert np.allclose(lin[1], 3.0 * pc, rtol=0, atol=1e-13)
+    # smooth: the error falls by 4 when both meshes are refined by 2
+    errs = []
+    for n in (16, 32, 64):
+        f, c = cup_grid(2 * n, 2 * n, 0.018), cup_grid(n, n, 0.018)
+        t, p = f.mesh()
+        t2, p2 = c.mesh()
+        errs.append(np.abs(restrict(np.sin(2 * t) * np.cos(p)) - np.sin(2 * t2) * np.cos(p2)).max())
+    assert 3.6 < errs[0] / errs[1] < 4.4 and 3.6 < errs[1] / errs[2] < 4.4
+    with pytest.raises(ValueError, match="even lengths"):
+        restrict(np.zeros((5, 4)))

@@ -337,3 +337,46 @@ def test_dry_contact_solves_run_on_one_blas_thread(monkeypatch):
                                        h_static=m.h_static()))
     assert seen and all(t == {1} for t in seen)
     assert sol.load_residual < 1e-4
+
+
+def test_a_running_in_update_from_the_halved_mesh_agrees_with_the_extrapolated_start(
+        monkeypatch):
+    # the second update (the first on worn surfaces) starts from its periodic cycle on the
+    # 16² mesh (coarse_worn_cycle); the 32² cycle from there is solved and tested as any
+    # other, so it agrees with the march from the extrapolated start within the tolerances
+    from hipwear.simulation import coarse_worn_cycle
+
+    sc = _scenario({"numerics": {"n_theta": 32, "n_phi": 32}})
+    sim = Simulation(build_model(sc), coarse_start=16)
+    st1 = sim.step(sim.initial_state())
+    assert sim.precycle_due(st1)
+    pre = sim.step(st1)
+    off = Simulation(build_model(sc), coarse_start=16)
+    monkeypatch.setattr(off, "precycle_due", lambda state: False)
+    ref = off.step(st1)
+    got, want = pre.records[-1], ref.records[-1]
+    assert got["coarse_steps"] > 0 and want["coarse_steps"] == 0
+    # both periodic to 1e-3 in film, each step to 1e-6 in pressure; wear ∝ h^-2.24
+    for key in ("cup_rate", "head_rate", "h_min"):
+        assert got[key] == pytest.approx(want[key], rel=2.5e-3), key
+    assert np.allclose(pre.warm_h, ref.warm_h, rtol=2e-3, atol=0)
+    # the start error is measured against the periodic films: equal within their tolerance
+    assert abs(got["start_error"] - want["start_error"]) <= 2e-3 * (1 + want["start_error"])
+    # a function of the state: a fresh process repeats it bit for bit (fresh coarse solver)
+    again = Simulation(build_model(sc), coarse_start=16).step(st1)
+    for name in ("w_cup", "w_head", "warm_h"):
+        assert np.array_equal(getattr(again, name), getattr(pre, name)), name
+    # the rule: the second update, then while the extrapolated start was ≥ the threshold off
+    from dataclasses import replace
+    last = dict(pre.records[-1])
+    assert sim.precycle_due(replace(pre, records=pre.records[:-1] + (
+        {**last, "start_error": sim.precycle_error},))) is True
+    assert sim.precycle_due(replace(pre, records=pre.records[:-1] + (
+        {**last, "start_error": 0.5 * sim.precycle_error},))) is False
+    assert Simulation(build_model(sc), coarse_start=0).precycle_due(st1) is False
+    assert sim.precycle_due(sim.initial_state()) is False  # the first update: first_cycle
+    # no halved mesh below the limit, or for an odd mesh
+    hs = sim.h_static(st1)
+    assert coarse_worn_cycle(sim.model, hs, sim._warm_start(st1), 17) is None
+    odd = build_model(_scenario({"numerics": {"n_theta": 33, "n_phi": 32}}))
+    assert coarse_worn_cycle(odd, odd.h_static()[None], sim._warm_start(st1), 8) is None

@@ -30,6 +30,7 @@ __all__ = [
     "cartesian_to_angles",
     "bilinear_weights",
     "interpolate",
+    "restrict",
 ]
 
 
@@ -225,6 +226,20 @@ def bilinear_weights(
     weight = np.stack([(1 - fu) * (1 - fv), (1 - fu) * fv, fu * (1 - fv), fu * fv])
     weight *= inside
     return index, weight, inside
+
+
+def restrict(field_values: np.ndarray) -> np.ndarray:
+    """The mean of each 2×2 block of cells of a field on a mesh with even cell counts, the
+    last two axes being (θ, φ): the field on the mesh halved in both directions, whose cell
+    centres are the blocks' centres in (θ, φ). Exact for fields linear in θ and φ, second
+    order for smooth ones (the counterpart of :func:`interpolate` in the coarse-to-fine
+    starts, ``simulation.coarse_worn_cycle``)."""
+    f = np.asarray(field_values, dtype=float)
+    if f.ndim < 2 or f.shape[-1] % 2 or f.shape[-2] % 2:
+        raise ValueError(f"restrict: field of shape {f.shape}; the last two axes (θ, φ) "
+                         "must have even lengths")
+    s = f.shape
+    return f.reshape(*s[:-2], s[-2] // 2, 2, s[-1] // 2, 2).mean(axis=(-3, -1))
 
 
 def interpolate(

@@ -43,7 +43,7 @@ import numpy as np
 
 from . import wear as wear_mod
 from .config import override_scenario
-from .grid import interpolate
+from .grid import interpolate, restrict
 from .lubrication.cycle import (
     CycleResult,
     run_periodic_cycle,
@@ -63,11 +63,16 @@ __all__ = [
     "load_checkpoint",
     "CheckpointError",
     "first_cycle",
+    "coarse_worn_cycle",
 ]
 
 
 # the coarsest mesh (cells per direction) a first update's coarse-to-fine start goes down to
 COARSE_START = 48
+# a wear update starts from a cycle on the halved mesh (coarse_worn_cycle) when the start
+# extrapolated for the update before was at least this far from its periodic film (the
+# record "start_error"), and so does the second update (the first on worn surfaces)
+PRECYCLE_ERROR = 1.0
 
 
 class CheckpointError(ValueError):
@@ -132,7 +137,8 @@ class Simulation:
     """The wear evolution of one scenario (``Simulation(model).run()``)."""
 
     def __init__(self, model: Model, map_every: int = 1, keep_preconditioners: bool = True,
-                 coarse_start: int = COARSE_START, processes: bool = False):
+                 coarse_start: int = COARSE_START, processes: bool = False,
+                 precycle_error: float = PRECYCLE_ERROR):
         self.model = model
         sc = model.scenario
         # the ranges of steps a wear update's cycle is marched in (run_segmented_cycle), and
@@ -148,6 +154,10 @@ class Simulation:
         # the coarsest mesh (cells per direction) of the first update's coarse-to-fine start;
         # 0: none (see coarse_start_cycle)
         self.coarse_start = int(coarse_start)
+        # the start error (record "start_error") from which a wear update starts from a cycle
+        # on the halved mesh (coarse_worn_cycle; coarse_start = 0: never)
+        self.precycle_error = float(precycle_error)
+        self._coarse_models: dict = {}  # the halved meshes' models, built once
         self._live = None  # the preconditioners of the state this process last produced
         self.schedule = tuple(int(c) for c in sc.numerics.update_cycles)
         w = sc.wear
@@ -176,30 +186,62 @@ class Simulation:
         return self.model.h_static(state.w_cup)[None, :, :] + seen
 
     # --- one update --------------------------------------------------------------------------
+    def _warm_start(self, state: SimulationState) -> _WarmCycle | None:
+        """The cycle a wear update starts from: the last one, extrapolated (below)."""
+        if state.warm_p is None:
+            return None
+        prev = _WarmCycle(state.warm_p, state.warm_e, state.warm_h)
+        k = state.updates_done
+        if state.warm_prev_p is not None and k >= 2:
+            # the surfaces change by about the same from update to update: extrapolate the
+            # last two cycles' per-step solutions linearly in the worn cycles, so that the
+            # first cycle starts near its periodic state (its start film is the squeeze
+            # term's state; one cycle fewer per update where it passes the test)
+            r = self.schedule[k - 1] / self.schedule[k - 2]
+            prev = _WarmCycle(
+                np.maximum(state.warm_p + r * (state.warm_p - state.warm_prev_p), 0.0),
+                state.warm_e + r * (state.warm_e - state.warm_prev_e),
+                np.maximum(state.warm_h + r * (state.warm_h - state.warm_prev_h),
+                           0.5 * state.warm_h))
+        return prev
+
+    def precycle_due(self, state: SimulationState) -> bool:
+        """Whether the update after ``state`` starts from a cycle on the halved mesh
+        (:func:`coarse_worn_cycle`): the first update on worn surfaces (its start is the
+        unworn cycle), and an update after one whose extrapolated start was at least
+        ``precycle_error`` from its periodic film (running in). A function of the state."""
+        if self.coarse_start <= 0 or state.warm_p is None or not state.records:
+            return False
+        if state.updates_done == 1:
+            return True
+        return bool(state.records[-1].get("start_error", 0.0) >= self.precycle_error)
+
+    def _coarse_model(self, model: Model) -> Model:
+        """The model of ``model``'s scenario on the mesh halved (built once)."""
+        nt, nph = model.grid.shape
+        if (nt, nph) not in self._coarse_models:
+            self._coarse_models[(nt, nph)] = build_model(override_scenario(
+                model.scenario, {"numerics.n_theta": nt // 2, "numerics.n_phi": nph // 2}))
+        return self._coarse_models[(nt, nph)]
+
+    # --- one update --------------------------------------------------------------------------
     def _lubricated_cycle(self, state: SimulationState, h_static: np.ndarray):
         m = self.model
         s = m.samples
-        prev = None
-        if state.warm_p is not None:
-            prev = _WarmCycle(state.warm_p, state.warm_e, state.warm_h)
-            k = state.updates_done
-            if state.warm_prev_p is not None and k >= 2:
-                # the surfaces change by about the same from update to update: extrapolate the
-                # last two cycles' per-step solutions linearly in the worn cycles, so that the
-                # first cycle starts near its periodic state (its start film is the squeeze
-                # term's state; one cycle fewer per update where it passes the test)
-                r = self.schedule[k - 1] / self.schedule[k - 2]
-                prev = _WarmCycle(
-                    np.maximum(state.warm_p + r * (state.warm_p - state.warm_prev_p), 0.0),
-                    state.warm_e + r * (state.warm_e - state.warm_prev_e),
-                    np.maximum(state.warm_h + r * (state.warm_h - state.warm_prev_h),
-                               0.5 * state.warm_h))
+        prev = self._warm_start(state)
         settings = cycle_settings(m.scenario)
+        info = {}
         if prev is None:
             # the first update: from the periodic cycle of a coarser mesh where there is one
             # (first_cycle), else from a cold steady solve and a start-up march
             cyc = first_cycle(m, h_static, settings, self.coarse_start)
         else:
+            start, coarse_steps = prev, 0
+            if self.precycle_due(state):
+                pre = coarse_worn_cycle(m, h_static, prev, self.coarse_start,
+                                        self._coarse_model)
+                if pre is not None:
+                    start, coarse_steps = pre
             # in segments (one segment: run_periodic_cycle step for step), segments 1.. in
             # their processes where there are some
             def local(task):
@@ -211,9 +253,14 @@ class Simulation:
             else:
                 def execute(tasks):
                     return [local(t) for t in tasks]
-            cyc = run_segmented_cycle(execute, s.n_steps, s.dt, h_static, prev, settings,
+            cyc = run_segmented_cycle(execute, s.n_steps, s.dt, h_static, start, settings,
                                       len(self.bounds))
-        return cyc, cyc.p, cyc.h
+            # how far the extrapolated start films of the segments were from the periodic
+            # ones (what decides the next update's pre-cycle)
+            at = [k0 - 1 for k0, _ in self.bounds]
+            info = dict(start_error=float(np.max(np.abs(cyc.h[at] - prev.h[at]) / prev.h[at])),
+                        coarse_steps=int(coarse_steps))
+        return cyc, cyc.p, cyc.h, info
 
     @property
     def _carrying(self) -> bool:
@@ -308,8 +355,9 @@ class Simulation:
         try:
             if dry:
                 cyc, p, h = self._dry_cycle(state, h_static)
+                info = {}
             else:
-                cyc, p, h = self._lubricated_cycle(state, h_static)
+                cyc, p, h, info = self._lubricated_cycle(state, h_static)
         except BaseException:
             # the preconditioners have moved on from the state's: a retry refactorises them
             self._live = self._pool_live = None
@@ -357,6 +405,7 @@ class Simulation:
                 # solves only its first steps; lubrication.cycle)
                 "steps_solved": int(cyc.steps_solved),
                 "iterations": int(np.sum(cyc.iterations)),
+                **info,
             })
         summary = _cycle_summary(m, cyc, cw, p, h)
         maps_cup, maps_head, map_updates = state.maps_cup, state.maps_head, state.map_updates
@@ -451,6 +500,69 @@ def coarse_start_cycle(model: Model, coarsest: int = COARSE_START,
         return np.stack([interpolate(coarse.grid, x, th, ph) for x in f])
 
     return _WarmCycle(to_fine(cyc.p), np.array(cyc.e, float), to_fine(cyc.h))
+
+
+def coarse_worn_cycle(model: Model, h_static: np.ndarray, previous: _WarmCycle,
+                      coarsest: int = COARSE_START,
+                      coarse_model: Callable[[Model], Model] | None = None
+                      ) -> tuple[_WarmCycle, int] | None:
+    """A start for a wear update's cycle on worn surfaces: the periodic cycle of the same
+    update on the mesh halved in both directions, interpolated bilinearly to this mesh (p, h
+    per step; e as it is), with the steps it solved (coarser meshes' included). ``None``
+    where the mesh is odd or halving it would go below ``coarsest``, or where the coarse
+    cycle fails (:class:`ConvergenceError`; the update then starts from ``previous``).
+
+    On the halved mesh the static film (Eq. 16 without e and δ) is the coarse model's own
+    unworn one plus the worn part of ``h_static`` (cup wear and the head wear seen at each
+    step) restricted by 2×2 means (:func:`grid.restrict`), and the cycle starts from
+    ``previous`` restricted, itself from the cycle of the mesh halved again where there is
+    one (recursively, as :func:`coarse_start_cycle`). It is solved with a fresh solver (no
+    carried preconditioners, so the update stays a function of its state) to a periodicity
+    of 1e-2, as the first update's coarse start. ``coarse_model(model)`` gives the halved
+    mesh's model (built here if ``None``).
+
+    Why: while the joint runs in, the wear of an update moves the periodic film far from
+    the start extrapolated from the updates before (2.5–75 × the film in swing-phase cells,
+    NOTES.md), and the march then needs 3–8 cycles (rounds of its segments) to forget it.
+    From the halved mesh's cycle the fine cycle starts within the coarse mesh's
+    discretisation error (≈ 0.3–0.9 in those cells), which one cycle contracts to ≈ 3e-3.
+    The fine cycle is solved and tested as any other, so the start changes the result only
+    within the periodicity tolerance (``tests/test_simulation.py``).
+    """
+    nt, nph = model.grid.shape
+    if coarsest <= 0 or nt % 2 or nph % 2 or min(nt, nph) // 2 < coarsest:
+        return None
+    if coarse_model is None:
+        def coarse_model(m):
+            g = m.grid.shape
+            return build_model(override_scenario(
+                m.scenario, {"numerics.n_theta": g[0] // 2, "numerics.n_phi": g[1] // 2}))
+    coarse = coarse_model(model)
+    hs = coarse.h_static()[None] + restrict(np.asarray(h_static) - model.h_static()[None])
+    start = _WarmCycle(restrict(previous.p), np.array(previous.e, float),
+                       restrict(previous.h))
+    steps = 0
+    deeper = coarse_worn_cycle(coarse, hs, start, coarsest, coarse_model)
+    if deeper is not None:
+        start, steps = deeper
+    base = cycle_settings(model.scenario)
+    settings = replace(base, periodicity_tolerance=max(base.periodicity_tolerance, 1e-2))
+    s = coarse.samples
+    coarse.solver.reset()
+    try:
+        cyc = run_periodic_cycle(coarse.solver, s.load, s.omega, s.dt, hs, coarse.cold, start,
+                                 settings)
+    except ConvergenceError:
+        return None
+    finally:
+        coarse.solver.reset()
+    th, ph = model.grid.mesh()
+
+    def to_fine(f):
+        return np.stack([interpolate(coarse.grid, x, th, ph) for x in f])
+
+    return (_WarmCycle(to_fine(cyc.p), np.array(cyc.e, float), to_fine(cyc.h)),
+            steps + int(cyc.steps_solved))
 
 
 def first_cycle(model: Model, h_static: np.ndarray | None = None, settings=None,
