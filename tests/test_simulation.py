@@ -347,11 +347,13 @@ def test_a_running_in_update_from_the_halved_mesh_agrees_with_the_extrapolated_s
     from hipwear.simulation import coarse_worn_cycle
 
     sc = _scenario({"numerics": {"n_theta": 32, "n_phi": 32}})
-    sim = Simulation(build_model(sc), coarse_start=16)
+    sim = Simulation(build_model(sc), coarse_start=16, precycle_coarsest=16)
     st1 = sim.step(sim.initial_state())
     assert sim.precycle_due(st1)
+    # not where the halved mesh is under the limit (the default's 128 cells)
+    assert not Simulation(build_model(sc), coarse_start=16).precycle_due(st1)
     pre = sim.step(st1)
-    off = Simulation(build_model(sc), coarse_start=16)
+    off = Simulation(build_model(sc), coarse_start=16, precycle_coarsest=16)
     monkeypatch.setattr(off, "precycle_due", lambda state: False)
     ref = off.step(st1)
     got, want = pre.records[-1], ref.records[-1]
@@ -363,7 +365,7 @@ def test_a_running_in_update_from_the_halved_mesh_agrees_with_the_extrapolated_s
     # the start error is measured against the periodic films: equal within their tolerance
     assert abs(got["start_error"] - want["start_error"]) <= 2e-3 * (1 + want["start_error"])
     # a function of the state: a fresh process repeats it bit for bit (fresh coarse solver)
-    again = Simulation(build_model(sc), coarse_start=16).step(st1)
+    again = Simulation(build_model(sc), coarse_start=16, precycle_coarsest=16).step(st1)
     for name in ("w_cup", "w_head", "warm_h"):
         assert np.array_equal(getattr(again, name), getattr(pre, name)), name
     # the rule: the second update, then while the extrapolated start was ≥ the threshold off
@@ -373,7 +375,8 @@ def test_a_running_in_update_from_the_halved_mesh_agrees_with_the_extrapolated_s
         {**last, "start_error": sim.precycle_error},))) is True
     assert sim.precycle_due(replace(pre, records=pre.records[:-1] + (
         {**last, "start_error": 0.5 * sim.precycle_error},))) is False
-    assert Simulation(build_model(sc), coarse_start=0).precycle_due(st1) is False
+    assert Simulation(build_model(sc), coarse_start=0,
+                      precycle_coarsest=16).precycle_due(st1) is False
     assert sim.precycle_due(sim.initial_state()) is False  # the first update: first_cycle
     # no halved mesh below the limit, or for an odd mesh
     hs = sim.h_static(st1)

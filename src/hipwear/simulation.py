@@ -5,7 +5,9 @@ For each update ``k`` (Eq. 10):
 1. the head's accumulated wear is seen by the cup mesh through ``Q(t_j)`` at every step ``j``,
    giving the film's static part ``c + f_cup + w_cup + w_head(Q(t_j)ᵀ n)`` per step (Eq. 16);
 2. a periodic transient cycle is solved, warm-started from the previous update's cycle
-   (lubricated mode), or a dry elastic contact at every step (dry Archard mode);
+   (lubricated mode; while the joint runs in, from the update's own periodic cycle on the
+   halved mesh, :func:`coarse_worn_cycle`), or a dry elastic contact at every step (dry
+   Archard mode);
 3. its wear (Eq. 6–9) on the cup and head meshes is multiplied by the cycles of the update and
    added to both surfaces (Eq. 10); volumes come from the exact cell areas (Eq. 11–12).
 
@@ -71,8 +73,12 @@ __all__ = [
 COARSE_START = 48
 # a wear update starts from a cycle on the halved mesh (coarse_worn_cycle) when the start
 # extrapolated for the update before was at least this far from its periodic film (the
-# record "start_error"), and so does the second update (the first on worn surfaces)
+# record "start_error"), and so does the second update (the first on worn surfaces) ...
 PRECYCLE_ERROR = 1.0
+# ... where the halved mesh has at least this many cells per direction (the paper's 256²:
+# 1.95x on a running-in update; at 128² the 64² cycle is too far from the fine one to gain,
+# NOTES.md, session 26); its own cycle may start from coarser ones (down to COARSE_START)
+PRECYCLE_COARSEST = 128
 
 
 class CheckpointError(ValueError):
@@ -138,7 +144,8 @@ class Simulation:
 
     def __init__(self, model: Model, map_every: int = 1, keep_preconditioners: bool = True,
                  coarse_start: int = COARSE_START, processes: bool = False,
-                 precycle_error: float = PRECYCLE_ERROR):
+                 precycle_error: float = PRECYCLE_ERROR,
+                 precycle_coarsest: int = PRECYCLE_COARSEST):
         self.model = model
         sc = model.scenario
         # the ranges of steps a wear update's cycle is marched in (run_segmented_cycle), and
@@ -155,8 +162,10 @@ class Simulation:
         # 0: none (see coarse_start_cycle)
         self.coarse_start = int(coarse_start)
         # the start error (record "start_error") from which a wear update starts from a cycle
-        # on the halved mesh (coarse_worn_cycle; coarse_start = 0: never)
+        # on the halved mesh (coarse_worn_cycle), and the fewest cells per direction of that
+        # mesh (coarse_start = 0: never)
         self.precycle_error = float(precycle_error)
+        self.precycle_coarsest = int(precycle_coarsest)
         self._coarse_models: dict = {}  # the halved meshes' models, built once
         self._live = None  # the preconditioners of the state this process last produced
         self.schedule = tuple(int(c) for c in sc.numerics.update_cycles)
@@ -185,7 +194,7 @@ class Simulation:
         seen = self.cup_sampler.seen(state.w_head)
         return self.model.h_static(state.w_cup)[None, :, :] + seen
 
-    # --- one update --------------------------------------------------------------------------
+    # --- warm starts -------------------------------------------------------------------------
     def _warm_start(self, state: SimulationState) -> _WarmCycle | None:
         """The cycle a wear update starts from: the last one, extrapolated (below)."""
         if state.warm_p is None:
@@ -209,8 +218,12 @@ class Simulation:
         """Whether the update after ``state`` starts from a cycle on the halved mesh
         (:func:`coarse_worn_cycle`): the first update on worn surfaces (its start is the
         unworn cycle), and an update after one whose extrapolated start was at least
-        ``precycle_error`` from its periodic film (running in). A function of the state."""
-        if self.coarse_start <= 0 or state.warm_p is None or not state.records:
+        ``precycle_error`` from its periodic film (running in), where the halved mesh has at
+        least ``precycle_coarsest`` cells per direction. A function of the state."""
+        shape = self.model.grid.shape
+        if (self.coarse_start <= 0 or state.warm_p is None or not state.records
+                or shape[0] % 2 or shape[1] % 2
+                or min(shape) // 2 < max(self.precycle_coarsest, self.coarse_start)):
             return False
         if state.updates_done == 1:
             return True
