@@ -551,7 +551,8 @@ def coarse_worn_cycle(model: Model, h_static: np.ndarray, previous: _WarmCycle,
             return build_model(override_scenario(
                 m.scenario, {"numerics.n_theta": g[0] // 2, "numerics.n_phi": g[1] // 2}))
     coarse = coarse_model(model)
-    hs = coarse.h_static()[None] + restrict(np.asarray(h_static) - model.h_static()[None])
+    # (h_static: per step, or one film for all steps)
+    hs = coarse.h_static() + restrict(np.asarray(h_static) - model.h_static())
     start = _WarmCycle(restrict(previous.p), np.array(previous.e, float),
                        restrict(previous.h))
     steps = 0

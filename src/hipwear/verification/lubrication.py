@@ -419,6 +419,34 @@ def case_cycle_invariants() -> list[Row]:
     return rows
 
 
+def _worn_prosim(tol: float = 1e-3):
+    """The ProSim cycle of :func:`prosim_cycle_invariants` and the same joint after a
+    wear-like change of the surfaces (the cycle's own wear pattern, 200 nm deep): the model,
+    the unworn periodic cycle, the worn static film, the worn cycle's periodic solution of
+    whole re-runs to 1e-6 from the unworn one, the cup wear depth of a cycle (a function) and
+    the cell areas."""
+    from ..lubrication.cycle import CycleSettings, run_periodic_cycle
+    from ..wear import WearLaw, wear_depth
+
+    model, cyc = prosim_cycle_invariants()
+    s = model.samples
+    solver = model.solver
+    w = model.scenario.wear
+    law = WearLaw(w.wear_coefficient, w.exponent, w.roughness, w.lambda_cutoff)
+
+    def depth(c):
+        return sum(wear_depth(law, c.p[k], solver.speed(s.omega[k]), c.h[k], s.dt)
+                   for k in range(c.n_steps))
+
+    d = depth(cyc)
+    worn = model.h_static() + d * (200e-9 / d.max())
+    solver.reset()
+    exact = run_periodic_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, cyc,
+                               CycleSettings(periodicity_tolerance=1e-6, join=False,
+                                             max_cycles=40))
+    return model, cyc, worn, exact, depth, model.grid.cell_areas()
+
+
 @register("a ProSim cycle marched in segments")
 def case_cycle_segments() -> list[Row]:
     """numerics.cycle_segments (lubrication.cycle.run_segmented_cycle): after a wear-like
@@ -436,27 +464,12 @@ def case_cycle_segments() -> list[Row]:
         run_segment,
         run_segmented_cycle,
     )
-    from ..wear import WearLaw, wear_depth
 
-    model, cyc = prosim_cycle_invariants()
+    model, cyc, worn, exact, depth, area = _worn_prosim()
     s = model.samples
     solver = model.solver
-    w = model.scenario.wear
-    law = WearLaw(w.wear_coefficient, w.exponent, w.roughness, w.lambda_cutoff)
-    area = model.grid.cell_areas()
-
-    def depth(c):
-        return sum(wear_depth(law, c.p[k], solver.speed(s.omega[k]), c.h[k], s.dt)
-                   for k in range(c.n_steps))
-
-    d = depth(cyc)
-    worn = model.h_static() + d * (200e-9 / d.max())
     tol = 1e-3
     st = CycleSettings(periodicity_tolerance=tol)
-    solver.reset()
-    exact = run_periodic_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, cyc,
-                               CycleSettings(periodicity_tolerance=1e-6, join=False,
-                                             max_cycles=40))
     solver.reset()
     one = run_periodic_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, cyc, st)
     w_exact = float(np.sum(depth(exact) * area))
@@ -479,3 +492,35 @@ def case_cycle_segments() -> list[Row]:
         rows.append(Row.compare("cycle segments", f"{tag}: cup wear per cycle", w_exact,
                                 float(np.sum(depth(seg) * area)), 2.24 * segments * tol))
     return rows
+
+
+@register("a worn ProSim cycle started from the halved mesh")
+def case_coarse_worn_cycle() -> list[Row]:
+    """simulation.coarse_worn_cycle, the start of a running-in wear update: the worn cycle of
+    the segments case (32², 20 steps) started from its own periodic cycle on the 16² mesh
+    (worn part of the static film restricted by 2×2 means, periodic to 1e-2 there,
+    interpolated back), instead of from the unworn cycle. The fine cycle is then solved and
+    tested as any other (one junction, at the cycle's end), so its films agree with the
+    periodic cycle of whole re-runs to 1e-6 within the tolerance (1e-3) and its wear within
+    2.24 × that (λ^-2.24). Measured: 7.0e-4 and 1.5e-4. (What the start saves depends on
+    the mesh: on these meshes its first periodicity change is 2.5 × that from the unworn
+    cycle, so the default runs it only from 256² on; NOTES.md, session 26.)"""
+    from ..lubrication.cycle import CycleSettings, run_periodic_cycle
+    from ..simulation import coarse_worn_cycle
+
+    model, cyc, worn, exact, depth, area = _worn_prosim()
+    s = model.samples
+    solver = model.solver
+    tol = 1e-3
+    st = CycleSettings(periodicity_tolerance=tol)
+    start, _ = coarse_worn_cycle(model, worn, cyc, coarsest=16)
+    solver.reset()
+    pre = run_periodic_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, start, st)
+    loaded = exact.p > 0
+    return [
+        Row.check("coarse worn start", "max loaded |h − h_periodic|/h",
+                  float(np.max(np.abs(pre.h - exact.h)[loaded] / exact.h[loaded])), tol),
+        Row.compare("coarse worn start", "cup wear per cycle",
+                    float(np.sum(depth(exact) * area)), float(np.sum(depth(pre) * area)),
+                    2.24 * tol),
+    ]
