@@ -419,7 +419,7 @@ def case_cycle_invariants() -> list[Row]:
     return rows
 
 
-def _worn_prosim(tol: float = 1e-3):
+def _worn_prosim():
     """The ProSim cycle of :func:`prosim_cycle_invariants` and the same joint after a
     wear-like change of the surfaces (the cycle's own wear pattern, 200 nm deep): the model,
     the unworn periodic cycle, the worn static film, the worn cycle's periodic solution of
