@@ -45,7 +45,7 @@ import numpy as np
 
 from . import wear as wear_mod
 from .config import override_scenario
-from .grid import interpolate, restrict
+from .grid import bilinear_weights, restrict
 from .lubrication.cycle import (
     CycleResult,
     run_periodic_cycle,
@@ -220,22 +220,19 @@ class Simulation:
         unworn cycle), and an update after one whose extrapolated start was at least
         ``precycle_error`` from its periodic film (running in), where the halved mesh has at
         least ``precycle_coarsest`` cells per direction. A function of the state."""
-        shape = self.model.grid.shape
         if (self.coarse_start <= 0 or state.warm_p is None or not state.records
-                or shape[0] % 2 or shape[1] % 2
-                or min(shape) // 2 < max(self.precycle_coarsest, self.coarse_start)):
+                or not _halvable(self.model, max(self.precycle_coarsest, self.coarse_start))):
             return False
         if state.updates_done == 1:
             return True
         return bool(state.records[-1].get("start_error", 0.0) >= self.precycle_error)
 
     def _coarse_model(self, model: Model) -> Model:
-        """The model of ``model``'s scenario on the mesh halved (built once)."""
-        nt, nph = model.grid.shape
-        if (nt, nph) not in self._coarse_models:
-            self._coarse_models[(nt, nph)] = build_model(override_scenario(
-                model.scenario, {"numerics.n_theta": nt // 2, "numerics.n_phi": nph // 2}))
-        return self._coarse_models[(nt, nph)]
+        """:func:`halved_model` of ``model``, built once per mesh."""
+        shape = model.grid.shape
+        if shape not in self._coarse_models:
+            self._coarse_models[shape] = halved_model(model)
+        return self._coarse_models[shape]
 
     # --- one update --------------------------------------------------------------------------
     def _lubricated_cycle(self, state: SimulationState, h_static: np.ndarray):
@@ -479,6 +476,41 @@ class Simulation:
             self._pool_live = None
 
 
+def _halvable(model: Model, coarsest: int) -> bool:
+    """Whether the mesh of ``model`` halves to one of at least ``coarsest`` cells per
+    direction (both counts even)."""
+    nt, nph = model.grid.shape
+    return coarsest > 0 and not nt % 2 and not nph % 2 and min(nt, nph) // 2 >= coarsest
+
+
+def halved_model(model: Model) -> Model:
+    """The model of ``model``'s scenario on the mesh halved in both directions."""
+    nt, nph = model.grid.shape
+    return build_model(override_scenario(model.scenario, {"numerics.n_theta": nt // 2,
+                                                          "numerics.n_phi": nph // 2}))
+
+
+def _coarse_settings(model: Model):
+    """A coarse start's cycle settings: the scenario's, periodic to 1e-2 at most (its
+    discretisation error, several per cent against the fine mesh, makes a tighter one
+    pointless)."""
+    base = cycle_settings(model.scenario)
+    return replace(base, periodicity_tolerance=max(base.periodicity_tolerance, 1e-2))
+
+
+def _to_fine(coarse: Model, model: Model, cyc) -> _WarmCycle:
+    """A coarse cycle interpolated bilinearly to the mesh of ``model`` (p, h per step; e as
+    it is), the interpolation weights computed once for all steps."""
+    th, ph = model.grid.mesh()
+    index, weight, _ = bilinear_weights(coarse.grid, th, ph)
+
+    def fine(f):
+        return np.stack([np.sum(weight * np.asarray(x, float).ravel()[index],
+                                axis=0).reshape(th.shape) for x in f])
+
+    return _WarmCycle(fine(cyc.p), np.array(cyc.e, float), fine(cyc.h))
+
+
 def coarse_start_cycle(model: Model, coarsest: int = COARSE_START,
                        progress: Callable[[str, int, int], None] | None = None
                        ) -> _WarmCycle | None:
@@ -494,25 +526,15 @@ def coarse_start_cycle(model: Model, coarsest: int = COARSE_START,
     (``tests/test_simulation.py``). What it saves is the cold steady solve and the start-up
     cycles on the fine mesh: the 256² cold step took 633 s (its Hertz guess is poor there and
     it went through the fall-backs) and the 256² first update 1 174–1 567 s in session 7.
-    The coarse cycle is solved to a periodicity of 1e-2 at most: its discretisation error
-    (several per cent against the fine mesh) makes a tighter one pointless.
+    The coarse cycle is solved to a periodicity of 1e-2 at most (:func:`_coarse_settings`).
     """
-    sc = model.scenario
-    nt, nph = model.grid.shape
-    if coarsest <= 0 or nt % 2 or nph % 2 or min(nt, nph) // 2 < coarsest:
+    if not _halvable(model, coarsest):
         return None
-    coarse = build_model(override_scenario(sc, {"numerics.n_theta": nt // 2,
-                                                "numerics.n_phi": nph // 2}))
-    base = cycle_settings(sc)
-    settings = replace(base, periodicity_tolerance=max(base.periodicity_tolerance, 1e-2))
-    cyc = first_cycle(coarse, settings=settings, coarsest=coarsest, progress=progress)
+    coarse = halved_model(model)
+    cyc = first_cycle(coarse, settings=_coarse_settings(model), coarsest=coarsest,
+                      progress=progress)
     coarse.solver.reset()
-    th, ph = model.grid.mesh()
-
-    def to_fine(f):
-        return np.stack([interpolate(coarse.grid, x, th, ph) for x in f])
-
-    return _WarmCycle(to_fine(cyc.p), np.array(cyc.e, float), to_fine(cyc.h))
+    return _to_fine(coarse, model, cyc)
 
 
 def coarse_worn_cycle(model: Model, h_static: np.ndarray, previous: _WarmCycle,
@@ -532,7 +554,7 @@ def coarse_worn_cycle(model: Model, h_static: np.ndarray, previous: _WarmCycle,
     one (recursively, as :func:`coarse_start_cycle`). It is solved with a fresh solver (no
     carried preconditioners, so the update stays a function of its state) to a periodicity
     of 1e-2, as the first update's coarse start. ``coarse_model(model)`` gives the halved
-    mesh's model (built here if ``None``).
+    mesh's model (:func:`halved_model` if ``None``).
 
     Why: while the joint runs in, the wear of an update moves the periodic film far from
     the start extrapolated from the updates before (2.5–75 × the film in swing-phase cells,
@@ -542,14 +564,9 @@ def coarse_worn_cycle(model: Model, h_static: np.ndarray, previous: _WarmCycle,
     The fine cycle is solved and tested as any other, so the start changes the result only
     within the periodicity tolerance (``tests/test_simulation.py``).
     """
-    nt, nph = model.grid.shape
-    if coarsest <= 0 or nt % 2 or nph % 2 or min(nt, nph) // 2 < coarsest:
+    if not _halvable(model, coarsest):
         return None
-    if coarse_model is None:
-        def coarse_model(m):
-            g = m.grid.shape
-            return build_model(override_scenario(
-                m.scenario, {"numerics.n_theta": g[0] // 2, "numerics.n_phi": g[1] // 2}))
+    coarse_model = coarse_model or halved_model
     coarse = coarse_model(model)
     # (h_static: per step, or one film for all steps)
     hs = coarse.h_static() + restrict(np.asarray(h_static) - model.h_static())
@@ -559,24 +576,16 @@ def coarse_worn_cycle(model: Model, h_static: np.ndarray, previous: _WarmCycle,
     deeper = coarse_worn_cycle(coarse, hs, start, coarsest, coarse_model)
     if deeper is not None:
         start, steps = deeper
-    base = cycle_settings(model.scenario)
-    settings = replace(base, periodicity_tolerance=max(base.periodicity_tolerance, 1e-2))
     s = coarse.samples
     coarse.solver.reset()
     try:
         cyc = run_periodic_cycle(coarse.solver, s.load, s.omega, s.dt, hs, coarse.cold, start,
-                                 settings)
+                                 _coarse_settings(model))
     except ConvergenceError:
         return None
     finally:
         coarse.solver.reset()
-    th, ph = model.grid.mesh()
-
-    def to_fine(f):
-        return np.stack([interpolate(coarse.grid, x, th, ph) for x in f])
-
-    return (_WarmCycle(to_fine(cyc.p), np.array(cyc.e, float), to_fine(cyc.h)),
-            steps + int(cyc.steps_solved))
+    return _to_fine(coarse, model, cyc), steps + int(cyc.steps_solved)
 
 
 def first_cycle(model: Model, h_static: np.ndarray | None = None, settings=None,
