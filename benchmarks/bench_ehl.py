@@ -27,11 +27,25 @@ cold cycle is re-run on its own surfaces, untimed, until its periodicity change 
 benchmark of sessions 15–23). The cold cycle's own figures are unchanged by it. The 1 nm shift
 by itself moves the film by more than 1e-3 at 128² and 256² (session 24: 1.4e-3 and 1.5e-3
 after settling), so the warm cycle there still ends in a short joined re-run (9 and 1 steps).
+
+The work unit is sampled through the warm cycle, which is timed ``--repeats`` times (default
+3, session 27). Each repeat restores the solver's per-instant preconditioners to what they were
+after settling (``EHLSolver.restore``, untimed), so every repeat solves the same steps with the
+same counts (checked). Its work unit is the median of 30 evaluations before it, 10 after every
+5th step (between steps: the step times do not hold them, and the cycle's time is its wall time
+less theirs) and 30 after it, on one :class:`hipwear.elasticity.WorkUnitTimer`. A repeat's
+warm-cycle step is its mean step time over that work unit; the figure reported is the median
+over the repeats, with their range, and the cycle's time is the repeats' median. Before session
+27 the work unit was timed once, 30 evaluations before the model was built, minutes before
+the warm cycle; the steps are steady from repeat to repeat (±7 %) while such a timing moves up
+to 2× within a minute (session 27, 64²: 0.055–0.151 ms), which alone moved the 128² step
+30–58 WU with the same counts in session 26. ``--repeats 0`` gives that older protocol.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import json
 import os
@@ -43,7 +57,7 @@ import numpy as np  # noqa: E402
 from bench_run import numerics_fields  # noqa: E402
 
 from hipwear.config import override_scenario, preset  # noqa: E402
-from hipwear.elasticity import time_work_unit  # noqa: E402
+from hipwear.elasticity import WorkUnitTimer, time_work_unit  # noqa: E402
 from hipwear.lubrication.cycle import run_periodic_cycle  # noqa: E402
 from hipwear.lubrication.ehl import StepInput  # noqa: E402
 from hipwear.model import build_model, cycle_settings  # noqa: E402
@@ -51,14 +65,18 @@ from hipwear.results import load_peaks  # noqa: E402
 from hipwear.simulation import COARSE_START, first_cycle  # noqa: E402
 
 
+def _wu(n: int) -> float:
+    return time_work_unit(n, n, repeats=30)
+
+
 def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse",
-          numerics: dict | None = None, settle: float = 1e-4) -> dict:
+          numerics: dict | None = None, settle: float = 1e-4, repeats: int = 3) -> dict:
     over = {**(numerics or {}), "numerics.n_theta": n, "numerics.n_phi": n,
             "numerics.steps_per_cycle": steps}
     if scheme is not None:
         over["numerics.couette_scheme"] = scheme
     sc = override_scenario(preset("paper"), over)
-    wu = time_work_unit(n, n, repeats=30)
+    wu = _wu(n)
     m = build_model(sc)
     s = m.samples
     k = load_peaks(s.load)[0]
@@ -81,13 +99,49 @@ def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse",
             m.solver, s.load, s.omega, s.dt, m.h_static(), m.cold, previous=cyc,
             settings=dataclasses.replace(cs, periodicity_tolerance=settle))
         settle_cycles = settled.cycles
-    t0 = time.perf_counter()
-    cyc2 = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static() + 1e-9, m.cold,
-                              previous=settled, settings=cs)
-    t_cycle2 = time.perf_counter() - t0
-    per_step = float(np.mean(cyc2.seconds))
+    timer = WorkUnitTimer(n)
+
+    def warm_cycle(samples=None):
+        spent = [0.0]
+
+        def sample(k, _n):
+            if samples is not None and k % 5 == 0:
+                t = time.perf_counter()
+                samples.extend(timer(10))
+                spent[0] += time.perf_counter() - t
+
+        t0 = time.perf_counter()
+        c = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static() + 1e-9, m.cold,
+                               previous=settled, settings=cs, progress=sample)
+        return c, time.perf_counter() - t0 - spent[0]
+
+    reps = []
+    if repeats > 0:
+        stored = copy.deepcopy(m.solver.stored_preconditioners())
+        for _ in range(repeats):
+            m.solver.restore(stored)  # untimed: every repeat solves the same steps
+            samples = list(timer(30))
+            cyc2, t_cycle2 = warm_cycle(samples)
+            samples.extend(timer(30))
+            rep_wu = float(np.median(samples))
+            step = float(np.mean(cyc2.seconds))
+            reps.append(dict(wu_s=rep_wu, wu_samples=len(samples),
+                             wu_quartiles_s=[float(q) for q in np.percentile(samples, [25, 75])],
+                             cycle_s=t_cycle2, step_s=step, step_wu=step / rep_wu,
+                             matvecs=int(np.sum(cyc2.matvecs)),
+                             steps_solved=int(cyc2.steps_solved)))
+        same = len({(r["matvecs"], r["steps_solved"]) for r in reps}) == 1
+        t_cycle2 = float(np.median([r["cycle_s"] for r in reps]))
+        per_step = float(np.median([r["step_s"] for r in reps]))
+        step_wu = float(np.median([r["step_wu"] for r in reps]))
+        wu_all = float(np.median([r["wu_s"] for r in reps]))
+    else:
+        cyc2, t_cycle2 = warm_cycle()
+        per_step = float(np.mean(cyc2.seconds))
+        step_wu, same, wu_all = per_step / wu, True, wu
     return {
-        "n": n, "steps": steps, "couette_scheme": sc.numerics.couette_scheme, "work_unit_s": wu,
+        "n": n, "steps": steps, "couette_scheme": sc.numerics.couette_scheme, "work_unit_s": wu_all,
+        "work_unit_first_s": wu,
         "cold_step_s": t_cold, "cold_step_wu": t_cold / wu, "cold_newton": cold.iterations,
         "warm_step_s": t_warm, "warm_step_wu": t_warm / wu, "warm_newton": warm.iterations,
         "cycle_cold_s": t_cycle, "cycle_cold_cycles": cyc.cycles, "cycle_cold_start": start,
@@ -96,7 +150,8 @@ def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse",
         "cycle_warm_s": t_cycle2, "cycle_warm_cycles": cyc2.cycles,
         "cycle_warm_history": [float(x) for x in cyc2.history],
         "cycle_warm_steps_solved": int(cyc2.steps_solved),
-        "warm_cycle_mean_step_s": per_step, "warm_cycle_mean_step_wu": per_step / wu,
+        "warm_cycle_mean_step_s": per_step, "warm_cycle_mean_step_wu": step_wu,
+        "repeats": reps, "repeats_same_counts": same,
         "warm_cycle_matvecs_per_step": float(np.mean(cyc2.matvecs)),
         "warm_cycle_newton_per_step": float(np.mean(cyc2.iterations)),
         "warm_cycle_gmres_per_newton": float(np.sum(cyc2.linear_iterations)
@@ -120,7 +175,12 @@ def main() -> None:
     ap.add_argument("--settle", type=float, default=1e-4,
                     help="periodicity the cold cycle is re-run to (untimed) before the warm "
                          "cycle (default 1e-4; 0: not re-run)")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="warm cycles timed, each between two work-unit timings (default 3; "
+                         "0: the work unit timed once, before the model is built)")
     a = ap.parse_args()
+    if a.repeats < 0:
+        ap.error(f"--repeats = {a.repeats}; must be ≥ 0")
     if not (a.settle >= 0):
         ap.error(f"--settle = {a.settle!r}; must be a number ≥ 0 (0: no settling)")
     numerics = numerics_fields(a.numerics)
@@ -134,7 +194,7 @@ def main() -> None:
     print(f"{'n':>5} {'WU ms':>7} {'cold step':>16} {'warm step':>16} {'cycle cold':>16} "
           f"{'cycle warm':>16} {'warm-cycle step':>16}")
     for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.steps, a.couette_scheme, a.start, numerics, a.settle)
+        r = bench(n, a.steps, a.couette_scheme, a.start, numerics, a.settle, a.repeats)
         rows.append(r)
         print(f"{n:>5} {r['work_unit_s'] * 1e3:7.3f} "
               f"{r['cold_step_s']:7.2f}s {r['cold_step_wu']:6.0f}WU "
@@ -142,6 +202,15 @@ def main() -> None:
               f"{r['cycle_cold_s']:7.1f}s ({r['cycle_cold_cycles']}c) "
               f"{r['cycle_warm_s']:7.1f}s ({r['cycle_warm_cycles']}c) "
               f"{r['warm_cycle_mean_step_wu']:8.0f}WU", flush=True)
+        if r["repeats"]:
+            ws = [x["step_wu"] for x in r["repeats"]]
+            wus = [x["wu_s"] * 1e3 for x in r["repeats"]]
+            print(f"      warm cycle ×{len(ws)}: step {min(ws):.0f}–{max(ws):.0f} WU "
+                  f"(median {np.median(ws):.0f}), cycle "
+                  + "/".join(f"{x['cycle_s']:.1f}" for x in r["repeats"])
+                  + " s, work units " + "/".join(f"{w:.3f}" for w in wus) + " ms, "
+                  + ("the same counts" if r["repeats_same_counts"] else "COUNTS DIFFER"),
+                  flush=True)
     if len(rows) > 1:
         for a_, b_ in zip(rows, rows[1:]):
             print(f"cycle {b_['n']}² / {a_['n']}²: cold "

@@ -15,6 +15,7 @@ from hipwear.grid import (
     cup_grid,
     head_grid,
     interpolate,
+    interpolate_point,
     rotation_matrix,
 )
 
@@ -232,3 +233,22 @@ def test_restriction_is_exact_for_linear_fields_and_second_order_for_smooth_ones
     assert 3.6 < errs[0] / errs[1] < 4.4 and 3.6 < errs[1] / errs[2] < 4.4
     with pytest.raises(ValueError, match="even lengths"):
         restrict(np.zeros((5, 4)))
+
+
+@pytest.mark.parametrize("kind", ["cup", "head", "patch"])
+def test_interpolation_at_one_point_equals_the_array_form_bit_for_bit(kind):
+    if kind == "cup":
+        g = cup_grid(13, 19, R)
+    elif kind == "head":
+        g = head_grid(12, 20, R)
+    else:
+        g = SphereGrid(9, 11, R, phi_span=0.8, theta_min=0.9, theta_max=2.1, phi_min=0.3)
+    rng = np.random.default_rng(11)
+    f = rng.normal(size=g.shape)
+    # inside, outside, across φ = 0 and 2π, beyond the last cell centres and the poles
+    th = np.concatenate([rng.uniform(0, np.pi, 400), [0.0, np.pi, 1e-9, 0.95, 2.05]])
+    ph = np.concatenate([rng.uniform(-7, 7, 400), [0.0, 6.28, -1e-9, 0.31, 1.09]])
+    ref = interpolate(g, f, th, ph)
+    got = np.array([interpolate_point(g, f, a, b) for a, b in zip(th, ph)])
+    np.testing.assert_array_equal(got, ref)
+    assert np.any(ref == 0.0) == (kind != "head")

@@ -17,6 +17,7 @@ import math
 import numpy as np
 import pytest
 
+from hipwear import grid as grid_mod
 from hipwear import rheology
 from hipwear.config import override_scenario, preset
 from hipwear.grid import cup_grid, patch_grid
@@ -147,6 +148,20 @@ def test_cross_film_terms_equal_the_solver_numpy_path():
             np.testing.assert_allclose(y, x, rtol=1e-13, atol=0)
 
 
+def test_sliding_speed_equals_the_numpy_cross_product():
+    grid = cup_grid(23, 17, 0.018)
+    solver = ehl.EHLSolver(grid, lambda p: 0 * p, np.zeros((45, 33)), lambda r: 0 * r + 1.0,
+                           lambda r: 0 * r)
+    rng = np.random.default_rng(5)
+    for omega in [*rng.normal(0, 2, (20, 3)), np.zeros(3), np.array([0.0, 0.0, -1.3])]:
+        fast = solver.speed(omega)
+        np.testing.assert_array_equal(fast, solver.speed_plain(omega))
+    # Eq. 7–8: a spin about the cup axis z slides at ω R sinθ
+    th, _ = grid.mesh()
+    np.testing.assert_allclose(solver.speed([0, 0, 1.5]), 1.5 * 0.018 * np.sin(th),
+                               rtol=1e-14)
+
+
 @pytest.mark.parametrize("scheme", [1, 2])
 def test_a_cycle_with_the_kernels_equals_one_with_the_plain_forms(monkeypatch, scheme):
     """A cold and a warm-started ProSim cycle (paper physics, 16², 12 steps): pressures,
@@ -176,12 +191,15 @@ def test_a_cycle_with_the_kernels_equals_one_with_the_plain_forms(monkeypatch, s
     monkeypatch.setattr(reynolds, "residual", reynolds.residual_plain)
     monkeypatch.setattr(reynolds, "jacobian_stencils", reynolds.jacobian_stencils_plain)
     monkeypatch.setattr(ehl._Jacobian, "rows", rows_csr)
+    monkeypatch.setattr(ehl.EHLSolver, "speed", ehl.EHLSolver.speed_plain)
+    monkeypatch.setattr(grid_mod, "interpolate_point",
+                        lambda g, f, th, ph: float(grid_mod.interpolate(g, f, th, ph)))
     if NUMPY_POWER_IS_LIBM:
         monkeypatch.setattr(kernels, "cross_film_terms", lambda fluid: None)
     m, *plain = run()
     assert (m.solver.film_terms is None) == NUMPY_POWER_IS_LIBM
     for a, b in zip(fast, plain):
-        for field in ("p", "h", "e", "matvecs", "iterations"):
+        for field in ("p", "h", "e", "matvecs", "iterations", "h_central"):
             np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     if not NUMPY_POWER_IS_LIBM:
         # the numpy film terms too: their ulps move the cycle by rounding only (measured on

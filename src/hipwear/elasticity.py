@@ -67,6 +67,7 @@ __all__ = [
     "DeformationOperator",
     "deformation_operator",
     "available_backends",
+    "WorkUnitTimer",
     "time_work_unit",
 ]
 
@@ -874,31 +875,49 @@ def deformation_operator(model: HalfSpaceModel | LayeredModel, grid: SphereGrid,
 # --------------------------------------------------------------------------------------------
 # The work unit
 # --------------------------------------------------------------------------------------------
+class WorkUnitTimer:
+    """Times DC-FFT deformation evaluations (the work unit, WU; DESIGN.md §7) on an
+    (n_θ × n_φ) grid, as often as asked, on one operator built once: a half-space operator
+    (spectrum cached, plans made outside the timing) applied to a fixed random pressure field.
+
+    ``timer(k)`` returns the seconds of ``k`` timed applications, after one untimed one. A
+    benchmark can so sample the work unit between the steps it times (``bench_ehl.py``), where
+    one timing of a few milliseconds before a run misreads the host's speed by up to 2× (session
+    27)."""
+
+    def __init__(self, n_theta: int, n_phi: int | None = None, *, backend: str = "auto",
+                 threads: int | None = None):
+        n_phi = n_theta if n_phi is None else n_phi
+        self._op = DeformationOperator(HalfSpaceModel(230.8e9), n_theta, n_phi, 2.2e-4,
+                                       2.2e-4, backend=backend, threads=threads)
+        self._p = np.random.default_rng(0).random((n_theta, n_phi)) * 1e6
+        self._out = np.empty_like(self._p)
+
+    def __call__(self, repeats: int, warmup: int = 1) -> np.ndarray:
+        if int(repeats) < 1:
+            raise ValueError(f"repeats = {repeats!r}; must be >= 1")
+        op, p, out = self._op, self._p, self._out
+        for _ in range(max(0, int(warmup))):
+            op(p, out=out)
+        times = np.empty(int(repeats))
+        for r in range(int(repeats)):
+            t0 = time.perf_counter()
+            op(p, out=out)
+            times[r] = time.perf_counter() - t0
+        return times
+
+
 def time_work_unit(n_theta: int, n_phi: int | None = None, *, repeats: int = 50,
                    warmup: int = 5, backend: str = "auto", threads: int | None = None,
                    statistic: str = "median") -> float:
     """Seconds per DC-FFT deformation evaluation (the work unit, WU; DESIGN.md §7).
 
-    Builds a half-space operator on an (n_θ × n_φ) grid (spectrum cached, plans made outside
-    the timing), applies it ``warmup`` times, then returns the ``statistic`` ("median" or
-    "min"; the minimum is steadier on a shared machine) of ``repeats`` timed applications to a
-    random pressure field.
+    A :class:`WorkUnitTimer` applied ``warmup`` times, then the ``statistic`` ("median" or
+    "min"; the minimum is steadier on a shared machine) of ``repeats`` timed applications.
     """
     if statistic not in ("median", "min"):
         raise ValueError(f"statistic = {statistic!r}; allowed: 'median', 'min'")
-    n_phi = n_theta if n_phi is None else n_phi
     if int(repeats) < 1:
         raise ValueError(f"repeats = {repeats!r}; must be >= 1")
-    op = DeformationOperator(HalfSpaceModel(230.8e9), n_theta, n_phi, 2.2e-4, 2.2e-4,
-                             backend=backend, threads=threads)
-    rng = np.random.default_rng(0)
-    p = rng.random((n_theta, n_phi)) * 1e6
-    out = np.empty_like(p)
-    for _ in range(max(0, int(warmup))):
-        op(p, out=out)
-    times = np.empty(int(repeats))
-    for r in range(int(repeats)):
-        t0 = time.perf_counter()
-        op(p, out=out)
-        times[r] = time.perf_counter() - t0
+    times = WorkUnitTimer(n_theta, n_phi, backend=backend, threads=threads)(repeats, warmup)
     return float(np.median(times) if statistic == "median" else np.min(times))

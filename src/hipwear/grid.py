@@ -30,6 +30,7 @@ __all__ = [
     "cartesian_to_angles",
     "bilinear_weights",
     "interpolate",
+    "interpolate_point",
     "restrict",
 ]
 
@@ -253,3 +254,47 @@ def interpolate(
     index, weight, _ = bilinear_weights(grid, theta, phi)
     flat = np.asarray(field_values, dtype=float).ravel()
     return np.sum(weight * flat[index], axis=0).reshape(np.shape(theta))
+
+
+def interpolate_point(grid: SphereGrid, field_values: np.ndarray, theta: float,
+                      phi: float) -> float:
+    """:func:`interpolate` at one point ``(θ, φ)``, in scalar arithmetic: the same operations
+    in the same order, so the same value bit for bit (``tests/test_grid.py``), without the
+    ≈ 30 array operations of :func:`bilinear_weights` (0.1 ms: the solver's central film at
+    every step, session 27)."""
+    two_pi = 2 * np.pi
+    th = np.float64(theta)
+    ph = np.mod(np.float64(phi), two_pi)
+    inside = True
+    if not grid.periodic_phi:
+        ph = np.mod(ph - grid.phi_min, two_pi)
+        inside = bool(ph <= grid.phi_span)
+        if grid.is_patch:
+            inside = inside and bool(grid.theta_min <= th <= grid.theta_max)
+    if not inside:
+        return 0.0
+    u = (th - grid.theta_min) / grid.dtheta - 0.5
+    i0 = int(np.floor(u))
+    fu = u - np.float64(i0)
+    if i0 < 0:
+        fu = np.float64(0.0)
+    elif i0 >= grid.n_theta - 1:
+        fu = np.float64(1.0)
+    i0 = min(max(i0, 0), grid.n_theta - 2)
+    v = ph / grid.dphi - 0.5
+    j0 = int(np.floor(v))
+    fv = v - np.float64(j0)
+    if grid.periodic_phi:
+        j0 %= grid.n_phi
+        j1 = (j0 + 1) % grid.n_phi
+    else:
+        if j0 < 0:
+            fv = np.float64(0.0)
+        elif j0 >= grid.n_phi - 1:
+            fv = np.float64(1.0)
+        j0 = min(max(j0, 0), grid.n_phi - 2)
+        j1 = j0 + 1
+    f = np.asarray(field_values, dtype=float)
+    i1 = i0 + 1
+    return float((1 - fu) * (1 - fv) * f[i0, j0] + (1 - fu) * fv * f[i0, j1]
+                 + fu * (1 - fv) * f[i1, j0] + fu * fv * f[i1, j1])

@@ -434,6 +434,7 @@ class EHLSolver:
         self.n = nt * nph
         self.area_n = (self.geom.normals * self.geom.area).reshape(3, -1)  # (3, n)
         self.normals_flat = self.geom.normals.reshape(3, -1)
+        self._normals_c = np.ascontiguousarray(self.geom.normals, dtype=np.float64)
         self.k_self = float(kernel[nt - 1, nph - 1])
         self._offset_i, self._offset_j = self._index_offsets()
         self._precond: _Preconditioner | None = None
@@ -537,7 +538,16 @@ class EHLSolver:
         return ii.ravel(), jj.ravel()
 
     def speed(self, omega: np.ndarray) -> np.ndarray:
-        """Sliding speed |ω × R n| at the cell centres (Eq. 7–8), m/s."""
+        """Sliding speed |ω × R n| at the cell centres (Eq. 7–8), m/s: :meth:`speed_plain`
+        compiled (:func:`.kernels.sliding_speed`, equal bit for bit)."""
+        w = np.asarray(omega, float)
+        if w.shape != (3,):
+            return self.speed_plain(w)
+        return kernels.sliding_speed(float(w[0]), float(w[1]), float(w[2]), self._normals_c,
+                                     float(self.grid.radius))
+
+    def speed_plain(self, omega: np.ndarray) -> np.ndarray:
+        """Sliding speed |ω × R n| at the cell centres (Eq. 7–8), m/s (numpy)."""
         v = np.cross(np.asarray(omega, float), self.geom.normals, axisa=0, axisb=0, axisc=0)
         return self.grid.radius * np.sqrt(np.sum(v * v, axis=0))
 
@@ -804,11 +814,11 @@ class EHLSolver:
             raise ConvergenceError("EHL step produced non-finite fields", history, {})
         # central film: at the centre of the contact, where the pressure-weighted mean normal
         # (the load direction) meets the surface, interpolated bilinearly
-        from ..grid import cartesian_to_angles, interpolate
+        from ..grid import cartesian_to_angles, interpolate_point
 
         w_dir = (self.area_n @ p.ravel()).reshape(3, 1)
         th_c, ph_c = cartesian_to_angles(w_dir)
-        h_centre = float(interpolate(self.grid, h, th_c, ph_c)[0])
+        h_centre = interpolate_point(self.grid, h, th_c[0], ph_c[0])
         i_c = np.unravel_index(np.argmax(p), shape)
         return StepSolution(
             p=p, h=h, deformation=ev["d"], e=e, viscosity=ev["eta"], iterations=it,

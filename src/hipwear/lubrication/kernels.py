@@ -11,6 +11,9 @@ its test reference:
   Newton Jacobian-vector product of :meth:`.ehl.EHLSolver.solve` with A and B applied as
   stencils instead of as CSR matrices (``A @ dp`` sums a row's entries in column order; so
   does this);
+* :func:`sliding_speed` — ``R |ω × n|`` of :meth:`.ehl.EHLSolver.speed_plain` (Eq. 7–8),
+  ``np.cross`` and the sum of squares in numpy's order (session 27: 0.17 ms a step at 64²,
+  0.5 ms at 128², against 0.005 and 0.02 ms);
 * :func:`local_truncated_matrix` — the truncated preconditioner matrix of
   :meth:`.ehl.EHLSolver._truncated_matrix` restricted to the cells of a local Newton step,
   ``M[cells][:, cells]``, and its e columns there (:meth:`.ehl.EHLSolver._local_matrix_plain`).
@@ -388,6 +391,25 @@ def reynolds_rows_at(cells, a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h
             out[q] = dp[i, j]
         else:
             out[q] = s_h * dh[i, j]
+
+
+@njit(cache=True)
+def sliding_speed(w0, w1, w2, normals, radius):
+    """``radius · |ω × n|`` at the cells, ``normals`` of shape (3, nθ, nφ): numpy's
+    ``cross`` (``a₁b₂ − a₂b₁``, ``a₂b₀ − a₀b₂``, ``a₀b₁ − a₁b₀``), then ``(v₀² + v₁²) + v₂²``
+    (``sum`` over the first axis), ``sqrt`` and the product with the radius."""
+    _, nt, nph = normals.shape
+    out = np.empty((nt, nph))
+    for i in range(nt):
+        for j in range(nph):
+            n0 = normals[0, i, j]
+            n1 = normals[1, i, j]
+            n2 = normals[2, i, j]
+            v0 = w1 * n2 - w2 * n1
+            v1 = w2 * n0 - w0 * n2
+            v2 = w0 * n1 - w1 * n0
+            out[i, j] = radius * np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    return out
 
 
 @njit(cache=True)

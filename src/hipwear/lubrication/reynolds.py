@@ -25,6 +25,7 @@ cavitation and the boundary film as complementarity conditions (see :mod:`.ehl`)
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,6 +68,18 @@ def face_geometry(grid: SphereGrid) -> FaceGeometry:
                         g_trim)
 
 
+@functools.lru_cache(maxsize=32)
+def _flux_trig(grid: SphereGrid):
+    """The ω-independent factors of :func:`velocity_fluxes` for ``grid`` (cached by the grid
+    object: a solver calls it at every step with its own grid)."""
+    tf, pf = grid.theta_faces, grid.phi_faces
+    out = (np.diff(np.sin(pf)), np.diff(np.cos(pf)), np.sin(tf), np.diff(np.sin(tf)),
+           -np.diff(np.cos(tf)), np.sin(pf), np.cos(pf))
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
 def velocity_fluxes(grid: SphereGrid, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact face integrals of v·ν for v = ω × R n (Eq. 7–8 are the components of v).
 
@@ -75,18 +88,12 @@ def velocity_fluxes(grid: SphereGrid, omega: np.ndarray) -> tuple[np.ndarray, np
     """
     wx, wy, wz = (float(c) for c in omega)
     r2 = grid.radius**2
-    tf, pf = grid.theta_faces, grid.phi_faces
+    dsin_p, dcos_p, sin_t, dsin_t, dcos_t, sin_p, cos_p = _flux_trig(grid)
     # θ-face at θ_f over [φ_a, φ_b]: R² sinθ_f [ω_y (sinφ_b − sinφ_a) + ω_x (cosφ_b − cosφ_a)]
-    dsin_p = np.diff(np.sin(pf))
-    dcos_p = np.diff(np.cos(pf))
-    u_theta = r2 * np.outer(np.sin(tf), wy * dsin_p + wx * dcos_p)
+    u_theta = r2 * np.outer(sin_t, wy * dsin_p + wx * dcos_p)
     # φ-face at φ_f over [θ_a, θ_b]:
     #   R² [−(ω_y sinφ_f + ω_x cosφ_f)(sinθ_b − sinθ_a) + ω_z (cosθ_a − cosθ_b)]
-    dsin_t = np.diff(np.sin(tf))
-    dcos_t = -np.diff(np.cos(tf))
-    u_phi = r2 * (
-        -np.outer(dsin_t, wy * np.sin(pf) + wx * np.cos(pf)) + wz * dcos_t[:, None]
-    )
+    u_phi = r2 * (-np.outer(dsin_t, wy * sin_p + wx * cos_p) + wz * dcos_t[:, None])
     return u_theta, u_phi
 
 
