@@ -31,15 +31,18 @@ after settling), so the warm cycle there still ends in a short joined re-run (9 
 The work unit is sampled through the warm cycle, which is timed ``--repeats`` times (default
 3, session 27). Each repeat restores the solver's per-instant preconditioners to what they were
 after settling (``EHLSolver.restore``, untimed), so every repeat solves the same steps with the
-same counts (checked). Its work unit is the median of 30 evaluations before it, 10 after every
-5th step (between steps: the step times do not hold them, and the cycle's time is its wall time
-less theirs) and 30 after it, on one :class:`hipwear.elasticity.WorkUnitTimer`. A repeat's
-warm-cycle step is its mean step time over that work unit; the figure reported is the median
-over the repeats, with their range, and the cycle's time is the repeats' median. Before session
-27 the work unit was timed once, 30 evaluations before the model was built, minutes before
-the warm cycle; the steps are steady from repeat to repeat (±7 %) while such a timing moves up
-to 2× within a minute (session 27, 64²: 0.055–0.151 ms), which alone moved the 128² step
-30–58 WU with the same counts in session 26. ``--repeats 0`` gives that older protocol.
+same counts (checked). The repeats run after all the cold parts, the meshes alternating (64²,
+128², 256², 64², …), so the cycle ratio between meshes compares cycles timed one after the
+other; it is reported repeat by repeat, with the median. A repeat's work unit is the median
+of 30 evaluations before it, 10 after every 5th step (between steps: the step times do not
+hold them, and the cycle's time is its wall time less theirs) and 30 after it, on one
+:class:`hipwear.elasticity.WorkUnitTimer`. A repeat's warm-cycle step is its mean step time
+over that work unit; the figure reported is the median over the repeats, with their range,
+and the cycle's time is the repeats' median. Before session 27 the work unit was timed once,
+30 evaluations before the model was built, minutes before the warm cycle, and each mesh was
+done before the next began. The steps are steady from repeat to repeat while such a timing
+moves up to 2× within a minute (session 27, 64²: 0.055–0.151 ms), which alone moved the 128²
+step 30–58 WU with the same counts in session 26. ``--repeats 0`` gives that older protocol.
 """
 
 from __future__ import annotations
@@ -70,7 +73,10 @@ def _wu(n: int) -> float:
 
 
 def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse",
-          numerics: dict | None = None, settle: float = 1e-4, repeats: int = 3) -> dict:
+          numerics: dict | None = None, settle: float = 1e-4,
+          repeats: int = 3) -> tuple[dict, dict]:
+    """The cold parts at mesh ``n`` (and, with ``repeats = 0``, the warm cycle): the row so
+    far and the context :func:`warm_repeat` times the warm cycle from."""
     over = {**(numerics or {}), "numerics.n_theta": n, "numerics.n_phi": n,
             "numerics.steps_per_cycle": steps}
     if scheme is not None:
@@ -99,66 +105,90 @@ def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse",
             m.solver, s.load, s.omega, s.dt, m.h_static(), m.cold, previous=cyc,
             settings=dataclasses.replace(cs, periodicity_tolerance=settle))
         settle_cycles = settled.cycles
-    timer = WorkUnitTimer(n)
-
-    def warm_cycle(samples=None):
-        spent = [0.0]
-
-        def sample(k, _n):
-            if samples is not None and k % 5 == 0:
-                t = time.perf_counter()
-                samples.extend(timer(10))
-                spent[0] += time.perf_counter() - t
-
-        t0 = time.perf_counter()
-        c = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static() + 1e-9, m.cold,
-                               previous=settled, settings=cs, progress=sample)
-        return c, time.perf_counter() - t0 - spent[0]
-
-    reps = []
-    if repeats > 0:
-        stored = copy.deepcopy(m.solver.stored_preconditioners())
-        for _ in range(repeats):
-            m.solver.restore(stored)  # untimed: every repeat solves the same steps
-            samples = list(timer(30))
-            cyc2, t_cycle2 = warm_cycle(samples)
-            samples.extend(timer(30))
-            rep_wu = float(np.median(samples))
-            step = float(np.mean(cyc2.seconds))
-            reps.append(dict(wu_s=rep_wu, wu_samples=len(samples),
-                             wu_quartiles_s=[float(q) for q in np.percentile(samples, [25, 75])],
-                             cycle_s=t_cycle2, step_s=step, step_wu=step / rep_wu,
-                             matvecs=int(np.sum(cyc2.matvecs)),
-                             steps_solved=int(cyc2.steps_solved)))
-        same = len({(r["matvecs"], r["steps_solved"]) for r in reps}) == 1
-        t_cycle2 = float(np.median([r["cycle_s"] for r in reps]))
-        per_step = float(np.median([r["step_s"] for r in reps]))
-        step_wu = float(np.median([r["step_wu"] for r in reps]))
-        wu_all = float(np.median([r["wu_s"] for r in reps]))
-    else:
-        cyc2, t_cycle2 = warm_cycle()
+    ctx = dict(n=n, m=m, s=s, cs=cs, settled=settled, timer=WorkUnitTimer(n), reps=[],
+               stored=copy.deepcopy(m.solver.stored_preconditioners()), wu=wu)
+    if repeats == 0:
+        cyc2, t_cycle2 = _warm_cycle(ctx)
         per_step = float(np.mean(cyc2.seconds))
-        step_wu, same, wu_all = per_step / wu, True, wu
-    return {
-        "n": n, "steps": steps, "couette_scheme": sc.numerics.couette_scheme, "work_unit_s": wu_all,
+        ctx.update(cyc2=cyc2)
+        row_warm = dict(cycle_warm_s=t_cycle2, warm_cycle_mean_step_s=per_step,
+                        warm_cycle_mean_step_wu=per_step / wu, work_unit_s=wu,
+                        repeats_same_counts=True)
+    else:
+        row_warm = {}
+    row = {
+        "n": n, "steps": steps, "couette_scheme": sc.numerics.couette_scheme,
         "work_unit_first_s": wu,
         "cold_step_s": t_cold, "cold_step_wu": t_cold / wu, "cold_newton": cold.iterations,
         "warm_step_s": t_warm, "warm_step_wu": t_warm / wu, "warm_newton": warm.iterations,
         "cycle_cold_s": t_cycle, "cycle_cold_cycles": cyc.cycles, "cycle_cold_start": start,
         "cycle_cold_change": float(cyc.periodicity_change), "settle": settle,
         "settle_cycles": settle_cycles, "settled_change": float(settled.periodicity_change),
-        "cycle_warm_s": t_cycle2, "cycle_warm_cycles": cyc2.cycles,
+        "h_min_min_nm": float(cyc.h_min.min() * 1e9),
+        "numerics": numerics or {}, **row_warm,
+    }
+    return row, ctx
+
+
+def _warm_cycle(ctx, samples=None):
+    """The warm cycle of ``ctx`` (from its settled cycle, surfaces 1 nm up); with ``samples``
+    the work unit is timed 10 times after every 5th step into it, and the cycle's time is its
+    wall time less those timings."""
+    m, s, timer = ctx["m"], ctx["s"], ctx["timer"]
+    spent = [0.0]
+
+    def sample(k, _n):
+        if samples is not None and k % 5 == 0:
+            t = time.perf_counter()
+            samples.extend(timer(10))
+            spent[0] += time.perf_counter() - t
+
+    t0 = time.perf_counter()
+    c = run_periodic_cycle(m.solver, s.load, s.omega, s.dt, m.h_static() + 1e-9, m.cold,
+                           previous=ctx["settled"], settings=ctx["cs"], progress=sample)
+    return c, time.perf_counter() - t0 - spent[0]
+
+
+def warm_repeat(ctx) -> None:
+    """One timed repeat of the warm cycle of ``ctx``, from the preconditioners it had after
+    settling, between work-unit timings (module docstring); appended to ``ctx["reps"]``."""
+    m, timer = ctx["m"], ctx["timer"]
+    m.solver.restore(ctx["stored"])  # untimed: every repeat solves the same steps
+    samples = list(timer(30))
+    cyc2, t_cycle2 = _warm_cycle(ctx, samples)
+    samples.extend(timer(30))
+    rep_wu = float(np.median(samples))
+    step = float(np.mean(cyc2.seconds))
+    ctx["cyc2"] = cyc2
+    ctx["reps"].append(dict(
+        wu_s=rep_wu, wu_samples=len(samples),
+        wu_quartiles_s=[float(q) for q in np.percentile(samples, [25, 75])],
+        cycle_s=t_cycle2, step_s=step, step_wu=step / rep_wu,
+        matvecs=int(np.sum(cyc2.matvecs)), steps_solved=int(cyc2.steps_solved)))
+
+
+def finish(row: dict, ctx) -> dict:
+    """The warm-cycle figures of ``row`` from the repeats of ``ctx``."""
+    reps = ctx["reps"]
+    cyc2 = ctx["cyc2"]
+    if reps:
+        row.update(
+            cycle_warm_s=float(np.median([r["cycle_s"] for r in reps])),
+            warm_cycle_mean_step_s=float(np.median([r["step_s"] for r in reps])),
+            warm_cycle_mean_step_wu=float(np.median([r["step_wu"] for r in reps])),
+            work_unit_s=float(np.median([r["wu_s"] for r in reps])),
+            repeats_same_counts=len({(r["matvecs"], r["steps_solved"]) for r in reps}) == 1)
+    row.update({
+        "repeats": reps,
+        "cycle_warm_cycles": cyc2.cycles,
         "cycle_warm_history": [float(x) for x in cyc2.history],
         "cycle_warm_steps_solved": int(cyc2.steps_solved),
-        "warm_cycle_mean_step_s": per_step, "warm_cycle_mean_step_wu": step_wu,
-        "repeats": reps, "repeats_same_counts": same,
         "warm_cycle_matvecs_per_step": float(np.mean(cyc2.matvecs)),
         "warm_cycle_newton_per_step": float(np.mean(cyc2.iterations)),
         "warm_cycle_gmres_per_newton": float(np.sum(cyc2.linear_iterations)
                                              / max(np.sum(cyc2.iterations), 1)),
-        "h_min_min_nm": float(cyc.h_min.min() * 1e9),
-        "numerics": numerics or {},
-    }
+    })
+    return row
 
 
 def main() -> None:
@@ -193,10 +223,19 @@ def main() -> None:
              if a.settle > 0 else "; no settling"))
     print(f"{'n':>5} {'WU ms':>7} {'cold step':>16} {'warm step':>16} {'cycle cold':>16} "
           f"{'cycle warm':>16} {'warm-cycle step':>16}")
-    for n in (int(x) for x in a.sizes.split(",")):
-        r = bench(n, a.steps, a.couette_scheme, a.start, numerics, a.settle, a.repeats)
+    sizes = [int(x) for x in a.sizes.split(",")]
+    done = []
+    for n in sizes:  # the cold parts, mesh by mesh
+        done.append(bench(n, a.steps, a.couette_scheme, a.start, numerics, a.settle,
+                          a.repeats))
+        print(f"{n:>5}: cold step, cold cycle and settling done", flush=True)
+    for _ in range(a.repeats):  # the warm cycles' repeats, the meshes alternating
+        for _row, ctx in done:
+            warm_repeat(ctx)
+    for row, ctx in done:
+        r = finish(row, ctx)
         rows.append(r)
-        print(f"{n:>5} {r['work_unit_s'] * 1e3:7.3f} "
+        print(f"{r['n']:>5} {r['work_unit_s'] * 1e3:7.3f} "
               f"{r['cold_step_s']:7.2f}s {r['cold_step_wu']:6.0f}WU "
               f"{r['warm_step_s']:7.3f}s {r['warm_step_wu']:6.0f}WU "
               f"{r['cycle_cold_s']:7.1f}s ({r['cycle_cold_cycles']}c) "
@@ -213,9 +252,16 @@ def main() -> None:
                   flush=True)
     if len(rows) > 1:
         for a_, b_ in zip(rows, rows[1:]):
+            pair = ""
+            if a_["repeats"]:
+                # repeat by repeat: the two meshes' warm cycles were timed one after the other
+                q = [y["cycle_s"] / x["cycle_s"] for x, y in zip(a_["repeats"], b_["repeats"])]
+                pair = (" (repeat by repeat " + "/".join(f"{v:.2f}" for v in q)
+                        + f", median {np.median(q):.2f}×)")
+                b_[f"cycle_warm_ratio_to_{a_['n']}"] = q
             print(f"cycle {b_['n']}² / {a_['n']}²: cold "
                   f"{b_['cycle_cold_s'] / a_['cycle_cold_s']:.2f}×, warm "
-                  f"{b_['cycle_warm_s'] / a_['cycle_warm_s']:.2f}×")
+                  f"{b_['cycle_warm_s'] / a_['cycle_warm_s']:.2f}×{pair}")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)
