@@ -414,6 +414,15 @@ def test_time_work_unit_positive():
     assert 0 < t < 1.0
 
 
+def test_work_unit_timer_times_as_often_as_asked_and_checks_its_count():
+    timer = el.WorkUnitTimer(16, 12)
+    times = timer(7)
+    assert times.shape == (7,) and np.all(times > 0)
+    assert timer(1, warmup=0).shape == (1,)
+    with pytest.raises(ValueError, match="repeats = 0"):
+        timer(0)
+
+
 def test_layered_kernel_does_not_depend_on_the_callers_blas_threads():
     # the layered correction's cosine sums are matrix products; OpenBLAS splits their sums by
     # thread, so without the one-thread limit inside influence_coefficients a two-thread
