@@ -30,9 +30,10 @@ after settling), so the warm cycle there still ends in a short joined re-run (9 
 
 The work unit is sampled through the warm cycle, which is timed ``--repeats`` times (default
 3, session 27). Each repeat restores the solver's per-instant preconditioners to what they were
-after settling (``EHLSolver.restore``, untimed), so every repeat solves the same steps with the
-same counts (checked). The repeats run after all the cold parts, the meshes alternating (64²,
-128², 256², 64², …), so the cycle ratio between meshes compares cycles timed one after the
+after settling (``EHLSolver.restore``, untimed; ≈ 20 s a repeat at 256², which refactorises
+its 100 instants), so every repeat solves the same steps with the same counts (checked).
+The repeats run after all the cold parts, the meshes alternating (64², 128², 256², 64², …),
+so the cycle ratio between meshes compares cycles timed one after the
 other; it is reported repeat by repeat, with the median. A repeat's work unit is the median
 of 30 evaluations before it, 10 after every 5th step (between steps: the step times do not
 hold them, and the cycle's time is its wall time less theirs) and 30 after it, on one

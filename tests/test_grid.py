@@ -252,3 +252,5 @@ def test_interpolation_at_one_point_equals_the_array_form_bit_for_bit(kind):
     got = np.array([interpolate_point(g, f, a, b) for a, b in zip(th, ph)])
     np.testing.assert_array_equal(got, ref)
     assert np.any(ref == 0.0) == (kind != "head")
+    assert math.isnan(interpolate_point(g, f, math.nan, 1.0))
+    assert math.isnan(interpolate_point(g, f, 1.0, math.inf))

@@ -259,11 +259,14 @@ def interpolate(
 def interpolate_point(grid: SphereGrid, field_values: np.ndarray, theta: float,
                       phi: float) -> float:
     """:func:`interpolate` at one point ``(θ, φ)``, in scalar arithmetic: the same operations
-    in the same order, so the same value bit for bit (``tests/test_grid.py``), without the
-    ≈ 30 array operations of :func:`bilinear_weights` (0.1 ms: the solver's central film at
-    every step, session 27)."""
+    in the same order, so the same value bit for bit at finite angles (``tests/test_grid.py``),
+    without the ≈ 30 array operations of :func:`bilinear_weights` (0.1 ms: the solver's
+    central film at every step, session 27). A non-finite angle gives NaN (``interpolate``
+    gives an edge cell's value or 0 there, from the integer cast of NaN)."""
     two_pi = 2 * np.pi
     th = np.float64(theta)
+    if not (np.isfinite(th) and np.isfinite(phi)):
+        return float("nan")
     ph = np.mod(np.float64(phi), two_pi)
     inside = True
     if not grid.periodic_phi:

@@ -43,8 +43,9 @@ from numba import njit
 
 from ..rheology import cross_derivative_at_rest
 
-__all__ = ["residual", "jacobian_stencils", "reynolds_rows", "film_terms_cross",
-           "cross_film_terms", "local_truncated_matrix", "ilu0", "ilu0_solve"]
+__all__ = ["residual", "jacobian_stencils", "reynolds_rows", "sliding_speed",
+           "film_terms_cross", "cross_film_terms", "local_truncated_matrix", "ilu0",
+           "ilu0_solve"]
 
 
 @njit(cache=True)
