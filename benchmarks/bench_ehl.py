@@ -106,8 +106,9 @@ def bench(n: int, steps: int, scheme: int | None = None, start: str = "coarse",
             m.solver, s.load, s.omega, s.dt, m.h_static(), m.cold, previous=cyc,
             settings=dataclasses.replace(cs, periodicity_tolerance=settle))
         settle_cycles = settled.cycles
-    ctx = dict(n=n, m=m, s=s, cs=cs, settled=settled, timer=WorkUnitTimer(n), reps=[],
-               stored=copy.deepcopy(m.solver.stored_preconditioners()), wu=wu)
+    ctx = dict(m=m, s=s, cs=cs, settled=settled, timer=WorkUnitTimer(n), reps=[])
+    if repeats > 0:  # what every repeat restores (warm_repeat)
+        ctx["stored"] = copy.deepcopy(m.solver.stored_preconditioners())
     if repeats == 0:
         cyc2, t_cycle2 = _warm_cycle(ctx)
         per_step = float(np.mean(cyc2.seconds))

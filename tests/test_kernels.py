@@ -17,8 +17,8 @@ import math
 import numpy as np
 import pytest
 
+from hipwear import gait, rheology
 from hipwear import grid as grid_mod
-from hipwear import rheology
 from hipwear.config import override_scenario, preset
 from hipwear.grid import cup_grid, patch_grid
 from hipwear.lubrication import ehl, kernels, reynolds
@@ -159,6 +159,10 @@ def test_sliding_speed_equals_the_numpy_cross_product():
     # Eq. 7–8: a spin about the cup axis z slides at ω R sinθ
     th, _ = grid.mesh()
     np.testing.assert_allclose(solver.speed([0, 0, 1.5]), 1.5 * 0.018 * np.sin(th),
+                               rtol=1e-14)
+    # and the gait module's Eq. 7 (R applied before the squares: equal to rounding)
+    w = np.array([0.4, -1.1, 0.7])
+    np.testing.assert_allclose(solver.speed(w), gait.sliding_speed(w, grid.normals(), 0.018),
                                rtol=1e-14)
 
 

@@ -547,7 +547,10 @@ class EHLSolver:
                                      float(self.grid.radius))
 
     def speed_plain(self, omega: np.ndarray) -> np.ndarray:
-        """Sliding speed |ω × R n| at the cell centres (Eq. 7–8), m/s (numpy)."""
+        """Sliding speed |ω × R n| at the cell centres (Eq. 7–8), m/s (numpy). The same
+        magnitude as :func:`hipwear.gait.sliding_speed`, which scales by R before squaring
+        (so equal to rounding); this order is the solver's own, and it defines its
+        results bit for bit."""
         v = np.cross(np.asarray(omega, float), self.geom.normals, axisa=0, axisb=0, axisc=0)
         return self.grid.radius * np.sqrt(np.sum(v * v, axis=0))
 
