@@ -17,7 +17,7 @@ import math
 import numpy as np
 import pytest
 
-from hipwear import gait, rheology
+from hipwear import gait, krylov, rheology
 from hipwear import grid as grid_mod
 from hipwear.config import override_scenario, preset
 from hipwear.grid import cup_grid, patch_grid
@@ -166,6 +166,36 @@ def test_sliding_speed_equals_the_numpy_cross_product():
                                rtol=1e-14)
 
 
+def test_velocity_fluxes_equal_the_numpy_outer_products():
+    rng = np.random.default_rng(8)
+    for grid in (cup_grid(23, 17, 0.018), cup_grid(9, 30, 0.014)):
+        for omega in [*rng.normal(0, 2, (12, 3)), np.zeros(3), np.array([0.0, 0.0, 1.1])]:
+            fast = reynolds.velocity_fluxes(grid, omega)
+            plain = reynolds.velocity_fluxes_plain(grid, omega)
+            for a, b in zip(fast, plain):
+                assert a.shape == b.shape
+                np.testing.assert_array_equal(a, b)
+
+
+def test_the_solver_s_norms_and_normal_products_are_numpy_s_bit_for_bit():
+    """krylov.norm2 and EHLSolver._along_normals / the B K diagonal (session 28) make the
+    very products numpy.linalg.norm and np.tensordot make, so the bits are theirs."""
+    rng = np.random.default_rng(9)
+    for shape in [(3,), (40,), (4099,), (23, 17)]:
+        x = rng.standard_normal(shape) * 10.0 ** rng.uniform(-8, 8, shape)
+        assert krylov.norm2(x) == float(np.linalg.norm(x))
+    grid = cup_grid(23, 17, 0.018)
+    solver = ehl.EHLSolver(grid, lambda p: 0 * p, rng.random((45, 33)), lambda r: 0 * r + 1.0,
+                           lambda r: 0 * r)
+    for e in rng.normal(0, 1e-4, (20, 3)):
+        np.testing.assert_array_equal(solver._along_normals(e),
+                                      np.tensordot(e, solver.geom.normals, axes=1))
+    b_st = rng.standard_normal((9, 23, 17))
+    np.testing.assert_array_equal(
+        np.dot(solver._kernel_row(reynolds.OFFSETS_9), b_st.reshape(9, -1)).ravel(),
+        np.tensordot(solver._kernel_at(reynolds.OFFSETS_9), b_st, axes=1).ravel())
+
+
 @pytest.mark.parametrize("scheme", [1, 2])
 def test_a_cycle_with_the_kernels_equals_one_with_the_plain_forms(monkeypatch, scheme):
     """A cold and a warm-started ProSim cycle (paper physics, 16², 12 steps): pressures,
@@ -194,6 +224,7 @@ def test_a_cycle_with_the_kernels_equals_one_with_the_plain_forms(monkeypatch, s
 
     monkeypatch.setattr(reynolds, "residual", reynolds.residual_plain)
     monkeypatch.setattr(reynolds, "jacobian_stencils", reynolds.jacobian_stencils_plain)
+    monkeypatch.setattr(reynolds, "velocity_fluxes", reynolds.velocity_fluxes_plain)
     monkeypatch.setattr(ehl._Jacobian, "rows", rows_csr)
     monkeypatch.setattr(ehl.EHLSolver, "speed", ehl.EHLSolver.speed_plain)
     monkeypatch.setattr(grid_mod, "interpolate_point",

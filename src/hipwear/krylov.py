@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["GmresResult", "gmres"]
+__all__ = ["GmresResult", "gmres", "norm2"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,6 +32,15 @@ class GmresResult:
     iterations: int  # Arnoldi steps, all restarts together (= products with A and solves)
     residual: float  # ‖b − A x‖ / ‖b‖ as estimated by the Givens recurrence
     history: tuple  # relative residual estimate after each iteration
+
+
+def norm2(x: np.ndarray) -> float:
+    """‖x‖₂ of a real array, computed as ``numpy.linalg.norm`` computes it (the square root of
+    ``x·x`` over the flattened array, so equal bit for bit) without its Python wrapper: the
+    Newton and Krylov loops take a few dozen norms per EHL step, and at 64² the wrapper was
+    ≈ 2 % of a step (session 28)."""
+    x = x.ravel()
+    return math.sqrt(float(x.dot(x)))
 
 
 def gmres(
@@ -58,7 +67,7 @@ def gmres(
     n = b.shape[0]
     psolve = psolve or (lambda v: v)
     x = np.zeros(n)
-    beta = float(np.linalg.norm(b))
+    beta = norm2(b)
     if beta == 0.0:
         return GmresResult(x, True, 0, 0.0, ())
     target = rtol * beta
@@ -84,11 +93,11 @@ def gmres(
             z[k] = psolve(v[k])
             w = matvec(z[k])
             its += 1
-            w_norm0 = float(np.linalg.norm(w))
+            w_norm0 = norm2(w)
             for i in range(k + 1):  # modified Gram–Schmidt
                 h[i, k] = float(np.dot(v[i], w))
                 w -= h[i, k] * v[i]
-            h_next = float(np.linalg.norm(w))
+            h_next = norm2(w)
             if not (math.isfinite(h_next) and math.isfinite(w_norm0)):
                 # a non-finite product or preconditioner solve: stop, not converged, with
                 # the iterate of the steps before
@@ -129,7 +138,7 @@ def gmres(
             est = history[-1]
             return GmresResult(x, est * beta <= target, its, est, tuple(history))
         r = b - matvec(x)
-        r_norm = float(np.linalg.norm(r))
+        r_norm = norm2(r)
         if r_norm <= target:
             return GmresResult(x, True, its, r_norm / beta, tuple(history))
 

@@ -331,12 +331,38 @@ _MALLOC_TRIM = None
 _LU_OPTIONS = dict(panel_size=1, relax=1)
 
 
+@dataclass(frozen=True, eq=False)
+class _CSRArrays:
+    """A square CSR matrix as its three arrays, the columns ascending in every row (what
+    :func:`.kernels.local_truncated_matrix` returns): all that :class:`_Preconditioner` and
+    :class:`_ILU0` read of a matrix. A local step's matrix stays in this form: building a
+    ``scipy.sparse.csr_matrix`` of it (the index checks and dtype choice of its constructor)
+    was ≈ 3 % of a 64² step (session 28); :meth:`tocsr` makes one when asked."""
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    data: np.ndarray
+
+    has_sorted_indices = True
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        k = len(self.indptr) - 1
+        return (k, k)
+
+    def tocsr(self) -> sp.csr_matrix:
+        return sp.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape)
+
+    def toarray(self) -> np.ndarray:
+        return self.tocsr().toarray()
+
+
 class _ILU0:
     """ILU(0) of a CSR matrix with ascending column indices (:func:`.kernels.ilu0`), with the
     ``solve(b, trans="T")`` of a SuperLU object factorising its transpose, so that
     :class:`_Preconditioner` can hold either. ``ok`` false: a zero pivot (do not use)."""
 
-    def __init__(self, m: sp.csr_matrix):
+    def __init__(self, m: sp.csr_matrix | _CSRArrays):
         if not m.has_sorted_indices:  # the local matrices come sorted; the kernel needs it
             m = m.sorted_indices()
         self.indptr = np.ascontiguousarray(m.indptr, dtype=np.int64)
@@ -358,7 +384,7 @@ class _Preconditioner:
     """LU of the sparse approximate Jacobian, bordered with the three load rows; with
     ``factor = "ilu0"`` its incomplete LU without fill instead (local steps, session 23)."""
 
-    def __init__(self, m_pp: sp.csr_matrix, e_cols: np.ndarray, g_rows: np.ndarray,
+    def __init__(self, m_pp: sp.csr_matrix | _CSRArrays, e_cols: np.ndarray, g_rows: np.ndarray,
                  right: sp.csr_matrix | None = None, factor: str = "lu"):
         self.m_pp = m_pp  # kept: what the factorisation is rebuilt from (EHLSolver.restore)
         self.serial = next(_SERIAL)
@@ -439,7 +465,7 @@ class EHLSolver:
         self._offset_i, self._offset_j = self._index_offsets()
         self._precond: _Preconditioner | None = None
         self._slots: dict[int, _Preconditioner] = {}
-        self._tables: dict = {}  # _influence_table
+        self._tables: dict = {}  # _influence_table, _kernel_row
         self._dist = None
         self.factorizations = 0
         self.local_factorizations = 0
@@ -556,8 +582,14 @@ class EHLSolver:
 
     def film(self, inp: StepInput, p: np.ndarray, e: np.ndarray):
         d = self.deform(p)
-        h = inp.h_static - np.tensordot(e, self.geom.normals, axes=1) + d
+        h = inp.h_static - self._along_normals(e) + d
         return h, d
+
+    def _along_normals(self, e: np.ndarray) -> np.ndarray:
+        """e·n at the cells (mesh-shaped): ``np.tensordot(e, normals, axes=1)`` without its
+        wrapper (tensordot makes this very product, a (1, 3) row by the (3, n) normals, so
+        equal bit for bit; the wrapper was ≈ 1 % of a 64² step, session 28)."""
+        return np.dot(np.reshape(e, (1, 3)), self.normals_flat).reshape(self.grid.shape)
 
     def _eps(self, h: np.ndarray, speed: np.ndarray):
         """ε = h³/η(|v|/h), dε/dh (with the shear-thinning term) and η at the cells (Eq.
@@ -602,7 +634,8 @@ class EHLSolver:
                                                 scheme)
         offs_b = reynolds.OFFSETS_9 if scheme == 2 else reynolds.OFFSETS_5
         # diagonal of B K: Σ_s B_s(i) K(s), s over the stencil offsets of B
-        bk_diag = np.tensordot(self._kernel_at(offs_b), b_st, axes=1).ravel()
+        # (np.tensordot(K(offs_b), b_st, axes=1), written as the product it makes)
+        bk_diag = np.dot(self._kernel_row(offs_b), b_st.reshape(len(offs_b), -1)).ravel()
         a_diag = a_st[0].ravel()
         diag = np.abs(a_diag + bk_diag)
         s_l = 1.0 / np.maximum(diag, 1e-300 + 1e-12 * diag.max())
@@ -610,6 +643,13 @@ class EHLSolver:
         coupled = np.abs(bk_diag) > 1e-4 * np.abs(a_diag)
         jac = _Jacobian(a_st, b_st, offs_b)
         return (s_l.reshape(p.shape), s_h), jac, coupled
+
+    def _kernel_row(self, offsets: tuple) -> np.ndarray:
+        """:meth:`_kernel_at` as a (1, len(offsets)) row, made once per stencil."""
+        row = self._tables.get(("kernel row", offsets))
+        if row is None:
+            row = self._tables["kernel row", offsets] = self._kernel_at(offsets).reshape(1, -1)
+        return row
 
     def _kernel_at(self, offsets) -> np.ndarray:
         """Influence coefficients K(di, dj) at the given cell offsets."""
@@ -671,8 +711,8 @@ class EHLSolver:
 
         def merit(ev_):
             # smooth merit: L2 norm of the scaled NCP residual and the scaled load residual
-            r_p = float(np.linalg.norm(ev_["phi"])) / p_ref
-            r_w = float(np.linalg.norm(ev_["load"])) / w_norm * math.sqrt(n)
+            r_p = krylov.norm2(ev_["phi"]) / p_ref
+            r_w = krylov.norm2(ev_["load"]) / w_norm * math.sqrt(n)
             return math.hypot(r_p, r_w)
 
         it = 0
@@ -685,7 +725,7 @@ class EHLSolver:
         watchdog = 3
         while True:
             res_p = float(np.abs(ev["phi"]).max()) / p_ref
-            res_w = float(np.linalg.norm(ev["load"])) / w_norm
+            res_w = krylov.norm2(ev["load"]) / w_norm
             history.append(max(res_p, res_w))
             if res_p <= st.pressure_tolerance and res_w <= st.load_tolerance:
                 converged = True
@@ -786,7 +826,7 @@ class EHLSolver:
             # converged already with the scales of the iterate before (they differ by the last
             # Newton step): stop here, the Jacobian at this iterate would go unused
             res_p = float(np.abs(ev_new["phi"]).max()) / p_ref
-            res_w = float(np.linalg.norm(ev_new["load"])) / w_norm
+            res_w = krylov.norm2(ev_new["load"]) / w_norm
             if res_p <= st.pressure_tolerance and res_w <= st.load_tolerance:
                 history.append(max(res_p, res_w))
                 ev = ev_new
@@ -922,7 +962,8 @@ class EHLSolver:
     def _local_matrix(self, jac, coupled, s_l, s_h, rey, cav, con, cells):
         """The truncated preconditioner matrix of :meth:`_truncated_matrix` restricted to the
         rows and columns ``cells`` (ascending flat indices) and its e columns there, assembled
-        on those rows only (compiled: :func:`.kernels.local_truncated_matrix`)."""
+        on those rows only (compiled: :func:`.kernels.local_truncated_matrix`), as
+        :class:`_CSRArrays`."""
         nt, nph = self.grid.shape
         t = self._influence_table(self.settings.local_truncation or self.settings.truncation,
                                   jac.offsets_b)
@@ -932,8 +973,7 @@ class EHLSolver:
             t["order"], t["k_os"], t["k_o"], jac.a_st.reshape(len(reynolds.OFFSETS_5), n),
             t["a_box"], jac.b_st.reshape(len(jac.offsets_b), n), t["b_di"], t["b_dj"], s_l,
             float(s_h), rey, cav, con, coupled, self.normals_flat)
-        k = len(cells)
-        return sp.csr_matrix((data, indices, indptr), shape=(k, k)), e_loc
+        return _CSRArrays(indptr, indices, data), e_loc
 
     def _influence_table(self, r: int, offsets_b: tuple) -> dict:
         """The truncation stencil of radius ``r`` (``settings.truncation_shape``) and what the
@@ -1328,10 +1368,11 @@ class _Jacobian:
 
     @functools.cached_property
     def _by_column(self):
+        """The kernels' stencil arguments: each stencil with its slots and offsets in column
+        order (:func:`_column_order`)."""
         nph = self.a_st.shape[2]
-        a_o, b_o = _column_order(reynolds.OFFSETS_5, nph), _column_order(self.offsets_b, nph)
-        return (np.ascontiguousarray(self.a_st[a_o[0]]), a_o[1], a_o[2],
-                np.ascontiguousarray(self.b_st[b_o[0]]), b_o[1], b_o[2])
+        return ((self.a_st, *_column_order(reynolds.OFFSETS_5, nph))
+                + (self.b_st, *_column_order(self.offsets_b, nph)))
 
     def rows(self, dp, dh, s_l, s_h, rey, cav, out, cells=None) -> None:
         """``out = where(rey, −s_L (A dp + B dh), where(cav, dp, s_h dh))`` (flat rows; ``dp``

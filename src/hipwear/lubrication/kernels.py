@@ -11,6 +11,7 @@ its test reference:
   Newton Jacobian-vector product of :meth:`.ehl.EHLSolver.solve` with A and B applied as
   stencils instead of as CSR matrices (``A @ dp`` sums a row's entries in column order; so
   does this);
+* :func:`velocity_fluxes` — the face fluxes of :func:`.reynolds.velocity_fluxes_plain`;
 * :func:`sliding_speed` — ``R |ω × n|`` of :meth:`.ehl.EHLSolver.speed_plain` (Eq. 7–8),
   ``np.cross`` and the sum of squares in numpy's order (session 27: 0.17 ms a step at 64²,
   0.5 ms at 128², against 0.005 and 0.02 ms);
@@ -44,8 +45,8 @@ from numba import njit
 from ..rheology import cross_derivative_at_rest
 
 __all__ = ["residual", "jacobian_stencils", "reynolds_rows", "sliding_speed",
-           "film_terms_cross", "cross_film_terms", "local_truncated_matrix", "ilu0",
-           "ilu0_solve"]
+           "velocity_fluxes", "film_terms_cross", "cross_film_terms", "local_truncated_matrix",
+           "ilu0", "ilu0_solve"]
 
 
 @njit(cache=True)
@@ -332,28 +333,30 @@ def jacobian_stencils(p, h, eps, deps, u_theta, u_phi, dt, area, g_theta, g_phi,
 
 
 @njit(cache=True)
-def reynolds_rows(a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h, rey, cav, out):
+def reynolds_rows(a_st, a_k, a_di, a_dj, b_st, b_k, b_di, b_dj, dp, dh, s_l, s_h, rey, cav,
+                  out):
     """``out[i] = −s_L (A dp + B dh)`` on the Reynolds rows, ``dp`` on the cavitated ones and
-    ``s_h dh`` on the contact rows (all flat, length nθ·nφ); A and B as stencils whose
-    offsets ``(di, dj)`` are listed in column order (ascending di, then dj), as the CSR
-    product sums them."""
+    ``s_h dh`` on the contact rows (all flat, length nθ·nφ); A and B as stencils, their
+    offsets visited in column order (ascending di, then dj) as the CSR product sums them:
+    the t-th is the stencil slot ``a_k[t]`` at offset ``(a_di[t], a_dj[t])`` (the stencils
+    are read in place, not copied into that order: session 28)."""
     nt, nph = dp.shape
     for i in range(nt):
         for j in range(nph):
             r = i * nph + j
             if rey[r]:
                 sa = 0.0
-                for k in range(a_di.size):
-                    ii = i + a_di[k]
-                    jj = j + a_dj[k]
+                for t in range(a_di.size):
+                    ii = i + a_di[t]
+                    jj = j + a_dj[t]
                     if 0 <= ii < nt and 0 <= jj < nph:
-                        sa += a_st[k, i, j] * dp[ii, jj]
+                        sa += a_st[a_k[t], i, j] * dp[ii, jj]
                 sb = 0.0
-                for k in range(b_di.size):
-                    ii = i + b_di[k]
-                    jj = j + b_dj[k]
+                for t in range(b_di.size):
+                    ii = i + b_di[t]
+                    jj = j + b_dj[t]
                     if 0 <= ii < nt and 0 <= jj < nph:
-                        sb += b_st[k, i, j] * dh[ii, jj]
+                        sb += b_st[b_k[t], i, j] * dh[ii, jj]
                 out[r] = -s_l[r] * (sa + sb)
             elif cav[r]:
                 out[r] = dp[i, j]
@@ -362,8 +365,8 @@ def reynolds_rows(a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h, rey, cav
 
 
 @njit(cache=True)
-def reynolds_rows_at(cells, a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h, rey, cav,
-                     out):
+def reynolds_rows_at(cells, a_st, a_k, a_di, a_dj, b_st, b_k, b_di, b_dj, dp, dh, s_l, s_h,
+                     rey, cav, out):
     """:func:`reynolds_rows` on the rows ``cells`` (flat indices) only, ``out[q]`` being row
     ``cells[q]``: the same operations, bit for bit (a local Newton step's product). The row
     is written out again, not shared with :func:`reynolds_rows` through a helper: with one
@@ -376,22 +379,44 @@ def reynolds_rows_at(cells, a_st, a_di, a_dj, b_st, b_di, b_dj, dp, dh, s_l, s_h
         j = r - i * nph
         if rey[r]:
             sa = 0.0
-            for k in range(a_di.size):
-                ii = i + a_di[k]
-                jj = j + a_dj[k]
+            for t in range(a_di.size):
+                ii = i + a_di[t]
+                jj = j + a_dj[t]
                 if 0 <= ii < nt and 0 <= jj < nph:
-                    sa += a_st[k, i, j] * dp[ii, jj]
+                    sa += a_st[a_k[t], i, j] * dp[ii, jj]
             sb = 0.0
-            for k in range(b_di.size):
-                ii = i + b_di[k]
-                jj = j + b_dj[k]
+            for t in range(b_di.size):
+                ii = i + b_di[t]
+                jj = j + b_dj[t]
                 if 0 <= ii < nt and 0 <= jj < nph:
-                    sb += b_st[k, i, j] * dh[ii, jj]
+                    sb += b_st[b_k[t], i, j] * dh[ii, jj]
             out[q] = -s_l[r] * (sa + sb)
         elif cav[r]:
             out[q] = dp[i, j]
         else:
             out[q] = s_h * dh[i, j]
+
+
+@njit(cache=True)
+def velocity_fluxes(wx, wy, wz, r2, dsin_p, dcos_p, sin_t, dsin_t, dcos_t, sin_p, cos_p):
+    """The face fluxes ``(U_θ, U_φ)`` of :func:`.reynolds.velocity_fluxes_plain` from its
+    cached trigonometry, in its operations: ``R² · (sinθ_f · (ω_y Δsinφ + ω_x Δcosφ))`` and
+    ``R² · (−(Δsinθ · (ω_y sinφ_f + ω_x cosφ_f)) + ω_z Δcosθ)`` (``np.outer`` is the product
+    of the two factors; session 28: 1.4 % of a 64² step in numpy's temporaries)."""
+    nt = dsin_t.size
+    nph = dsin_p.size
+    q = wy * dsin_p + wx * dcos_p
+    u_theta = np.empty((nt + 1, nph))
+    for i in range(nt + 1):
+        for j in range(nph):
+            u_theta[i, j] = r2 * (sin_t[i] * q[j])
+    c = wy * sin_p + wx * cos_p
+    u_phi = np.empty((nt, nph + 1))
+    for i in range(nt):
+        z = wz * dcos_t[i]
+        for j in range(nph + 1):
+            u_phi[i, j] = r2 * (-(dsin_t[i] * c[j]) + z)
+    return u_theta, u_phi
 
 
 @njit(cache=True)

@@ -35,7 +35,8 @@ from ..grid import SphereGrid
 from . import kernels
 
 __all__ = [
-    "FaceGeometry", "face_geometry", "velocity_fluxes", "residual", "residual_plain",
+    "FaceGeometry", "face_geometry", "velocity_fluxes", "velocity_fluxes_plain", "residual",
+    "residual_plain",
     "jacobians", "jacobian_stencils", "jacobian_stencils_plain", "StencilPattern",
     "stencil_pattern", "box_offsets", "OFFSETS_5", "OFFSETS_9",
 ]
@@ -84,8 +85,16 @@ def velocity_fluxes(grid: SphereGrid, omega: np.ndarray) -> tuple[np.ndarray, np
     """Exact face integrals of v·ν for v = ω × R n (Eq. 7–8 are the components of v).
 
     Returns ``(U_theta, U_phi)`` with shapes ``(nθ+1, nφ)`` (all θ-faces, +θ direction) and
-    ``(nθ, nφ+1)`` (all φ-faces, +φ direction), in m²/s.
+    ``(nθ, nφ+1)`` (all φ-faces, +φ direction), in m²/s. Computed by the compiled
+    :func:`.kernels.velocity_fluxes`, equal to :func:`velocity_fluxes_plain` bit for bit.
     """
+    wx, wy, wz = (float(c) for c in omega)
+    return kernels.velocity_fluxes(wx, wy, wz, float(grid.radius**2), *_flux_trig(grid))
+
+
+def velocity_fluxes_plain(grid: SphereGrid,
+                          omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`velocity_fluxes` in numpy (the definition)."""
     wx, wy, wz = (float(c) for c in omega)
     r2 = grid.radius**2
     dsin_p, dcos_p, sin_t, dsin_t, dcos_t, sin_p, cos_p = _flux_trig(grid)
