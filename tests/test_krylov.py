@@ -131,3 +131,22 @@ def test_a_singular_direction_is_not_reported_as_converged():
     assert not res.converged
     assert res.residual == pytest.approx(0.8)  # |(0, 4, 0, …)| / |(3, 4, 0, …)|
     np.testing.assert_allclose(d @ res.x, [3.0] + [0.0] * 29, atol=1e-12)
+
+
+@pytest.mark.parametrize("restart", [60, 13])
+def test_the_growing_bases_give_the_solve_of_bases_allocated_whole(monkeypatch, restart):
+    """The Arnoldi bases start with a few rows and double (session 28); any first size gives
+    the same iterate bit for bit, through growth and restarts (the same operations on the
+    same numbers: only where the rows are stored differs)."""
+    import hipwear.krylov as kr
+
+    a, b = _system(n=90, spread=1.5)
+    results = []
+    for first in (1, 3, 8, 90):
+        monkeypatch.setattr(kr, "_FIRST_ROWS", first)
+        results.append(gmres(lambda x: a @ x, b, lambda v: v / 1.1, rtol=1e-10,
+                             restart=restart, maxiter=500))
+    assert results[0].converged and results[0].iterations > 20  # it grew (and restarted)
+    for r in results[1:]:
+        np.testing.assert_array_equal(r.x, results[0].x)
+        assert r.history == results[0].history and r.iterations == results[0].iterations

@@ -72,8 +72,12 @@ def gmres(
         return GmresResult(x, True, 0, 0.0, ())
     target = rtol * beta
     m = min(restart, n)
-    v = np.empty((m + 1, n))
-    z = np.empty((m, n))
+    # the bases grow as the iterations need them (most solves take a few): allocating all
+    # m + 1 rows up front made every call fault in fresh pages, ≈ 0.1 ms a call at 64²
+    # against a few iterations' work (session 28)
+    cap = min(m, _FIRST_ROWS)
+    v = np.empty((cap + 1, n))
+    z = np.empty((cap, n))
     h = np.zeros((m + 1, m))
     cs = np.zeros(m)
     sn = np.zeros(m)
@@ -90,6 +94,9 @@ def gmres(
         done = False
         its_bad = False
         for k in range(m):
+            if k == cap:
+                cap = min(m, 2 * cap)
+                v, z = _grown(v, cap + 1, k + 1), _grown(z, cap, k)
             z[k] = psolve(v[k])
             w = matvec(z[k])
             its += 1
@@ -141,6 +148,16 @@ def gmres(
         r_norm = norm2(r)
         if r_norm <= target:
             return GmresResult(x, True, its, r_norm / beta, tuple(history))
+
+
+_FIRST_ROWS = 8  # basis rows allocated at first (then doubled up to the restart length)
+
+
+def _grown(a: np.ndarray, rows: int, used: int) -> np.ndarray:
+    """``a`` with room for ``rows`` rows, its first ``used`` rows copied."""
+    out = np.empty((rows, a.shape[1]))
+    out[:used] = a[:used]
+    return out
 
 
 def _back_substitute(h: np.ndarray, g: np.ndarray, k: int) -> np.ndarray:
