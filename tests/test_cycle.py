@@ -338,6 +338,15 @@ def test_the_local_cells_grow_as_a_repeated_3x3_dilation(r):
     ref = ndimage.binary_dilation(mask, structure=np.ones((3, 3), bool), iterations=r)
     np.testing.assert_array_equal(_dilate(mask, r), ref)
     assert _dilate(mask, r).sum() > mask.sum()
+    # the solver's compiled form: the flat indices of that dilation of |phi| > threshold
+    from hipwear.lubrication.kernels import halo_cells
+
+    phi = rng.standard_normal(mask.shape) * np.where(mask, 10.0, 1e-3)
+    for rr in (0, r):
+        cells = halo_cells(phi.ravel(), 1.0, 17, 23, rr)
+        ref_r = ndimage.binary_dilation(np.abs(phi) > 1.0, structure=np.ones((3, 3), bool),
+                                        iterations=rr) if rr else np.abs(phi) > 1.0
+        np.testing.assert_array_equal(cells, np.flatnonzero(ref_r.ravel()))
 
 
 def test_local_newton_settings_are_checked_by_name():

@@ -289,7 +289,8 @@ def _cycling(history: list[float], period_max: int = 4, repeats: int = 4) -> boo
 def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
     """``mask`` grown by ``r`` cells in θ, φ and diagonally (the box of radius r; no wrap):
     ``ndimage.binary_dilation`` with a 3×3 structure ``r`` times, by separable shifted ORs
-    (16 µs against 0.28 ms at 128²; the same cells, tests/test_cycle.py)."""
+    (16 µs against 0.28 ms at 128²; the same cells, tests/test_cycle.py). The definition of
+    :func:`.kernels.halo_cells`, which the solver calls (session 28)."""
     out = mask.copy()
     for s in range(1, r + 1):
         out[s:] |= mask[:-s]
@@ -906,11 +907,11 @@ class EHLSolver:
         """The cells of a local Newton step: residual above ``local_threshold`` ×
         ``pressure_tolerance`` × p_ref, grown by ``local_halo`` cells (None: too many)."""
         st = self.settings
-        shape = self.grid.shape
-        mask = (np.abs(phi) > st.local_threshold * st.pressure_tolerance * p_ref).reshape(shape)
-        if st.local_halo > 0:
-            mask = _dilate(mask, st.local_halo)
-        cells = np.flatnonzero(mask.ravel())
+        nt, nph = self.grid.shape
+        # np.flatnonzero(_dilate(|phi| > threshold, halo)), compiled
+        cells = kernels.halo_cells(np.ascontiguousarray(phi, dtype=np.float64),
+                                   float(st.local_threshold * st.pressure_tolerance * p_ref),
+                                   nt, nph, int(st.local_halo))
         if len(cells) == 0 or len(cells) > st.local_max_fraction * self.n:
             return None
         return cells

@@ -12,6 +12,8 @@ its test reference:
   stencils instead of as CSR matrices (``A @ dp`` sums a row's entries in column order; so
   does this);
 * :func:`velocity_fluxes` — the face fluxes of :func:`.reynolds.velocity_fluxes_plain`;
+* :func:`halo_cells` — the cells of a local Newton step, ``flatnonzero`` of
+  :func:`.ehl._dilate` of the residual mask;
 * :func:`sliding_speed` — ``R |ω × n|`` of :meth:`.ehl.EHLSolver.speed_plain` (Eq. 7–8),
   ``np.cross`` and the sum of squares in numpy's order (session 27: 0.17 ms a step at 64²,
   0.5 ms at 128², against 0.005 and 0.02 ms);
@@ -45,8 +47,8 @@ from numba import njit
 from ..rheology import cross_derivative_at_rest
 
 __all__ = ["residual", "jacobian_stencils", "reynolds_rows", "sliding_speed",
-           "velocity_fluxes", "film_terms_cross", "cross_film_terms", "local_truncated_matrix",
-           "ilu0", "ilu0_solve"]
+           "velocity_fluxes", "halo_cells", "film_terms_cross", "cross_film_terms",
+           "local_truncated_matrix", "ilu0", "ilu0_solve"]
 
 
 @njit(cache=True)
@@ -395,6 +397,39 @@ def reynolds_rows_at(cells, a_st, a_k, a_di, a_dj, b_st, b_k, b_di, b_dj, dp, dh
             out[q] = dp[i, j]
         else:
             out[q] = s_h * dh[i, j]
+
+
+@njit(cache=True)
+def halo_cells(phi, threshold, nt, nph, r):
+    """The flat indices (ascending) of the cells within the box of radius ``r`` (θ, φ and
+    diagonally; no wrap) of a cell where ``|phi| > threshold``: ``np.flatnonzero`` of
+    :func:`.ehl._dilate` of that mask, in one pass (the cells of a local Newton step;
+    session 28: ≈ 1.5 % of a 64² step in numpy's temporaries)."""
+    hit = np.zeros((nt, nph), np.bool_)
+    for i in range(nt):
+        for j in range(nph):
+            if abs(phi[i * nph + j]) > threshold:
+                hit[i, j] = True
+    # separable: first along θ, then along φ (the box is the product of the two ranges)
+    rows = np.zeros((nt, nph), np.bool_)
+    for i in range(nt):
+        for j in range(nph):
+            if hit[i, j]:
+                for ii in range(max(0, i - r), min(nt, i + r + 1)):
+                    rows[ii, j] = True
+    count = 0
+    out = np.empty(nt * nph, np.int64)
+    for i in range(nt):
+        for j in range(nph):
+            near = False
+            for jj in range(max(0, j - r), min(nph, j + r + 1)):
+                if rows[i, jj]:
+                    near = True
+                    break
+            if near:
+                out[count] = i * nph + j
+                count += 1
+    return out[:count].copy()
 
 
 @njit(cache=True)
