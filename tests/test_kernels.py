@@ -184,6 +184,8 @@ def test_the_solver_s_norms_and_normal_products_are_numpy_s_bit_for_bit():
     for shape in [(3,), (40,), (4099,), (23, 17)]:
         x = rng.standard_normal(shape) * 10.0 ** rng.uniform(-8, 8, shape)
         assert krylov.norm2(x) == float(np.linalg.norm(x))
+    strided = rng.standard_normal((30, 40))[::3, 1::2].T  # not contiguous, transposed
+    assert krylov.norm2(strided) == float(np.linalg.norm(strided))
     grid = cup_grid(23, 17, 0.018)
     solver = ehl.EHLSolver(grid, lambda p: 0 * p, rng.random((45, 33)), lambda r: 0 * r + 1.0,
                            lambda r: 0 * r)

@@ -36,10 +36,10 @@ class GmresResult:
 
 def norm2(x: np.ndarray) -> float:
     """‖x‖₂ of a real array, computed as ``numpy.linalg.norm`` computes it (the square root of
-    ``x·x`` over the flattened array, so equal bit for bit) without its Python wrapper: the
-    Newton and Krylov loops take a few dozen norms per EHL step, and at 64² the wrapper was
-    ≈ 2 % of a step (session 28)."""
-    x = x.ravel()
+    ``x·x`` over the array flattened in memory order, so equal bit for bit) without its
+    Python wrapper: the Newton and Krylov loops take a few dozen norms per EHL step, and at
+    64² the wrapper was ≈ 2 % of a step (session 28)."""
+    x = x.ravel(order="K")
     return math.sqrt(float(x.dot(x)))
 
 
