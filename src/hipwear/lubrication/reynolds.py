@@ -36,9 +36,8 @@ from . import kernels
 
 __all__ = [
     "FaceGeometry", "face_geometry", "velocity_fluxes", "velocity_fluxes_plain", "residual",
-    "residual_plain",
-    "jacobians", "jacobian_stencils", "jacobian_stencils_plain", "StencilPattern",
-    "stencil_pattern", "box_offsets", "OFFSETS_5", "OFFSETS_9",
+    "residual_plain", "jacobians", "jacobian_stencils", "jacobian_stencils_plain",
+    "StencilPattern", "stencil_pattern", "box_offsets", "OFFSETS_5", "OFFSETS_9",
 ]
 
 
