@@ -272,13 +272,15 @@ def test_a_failed_incomplete_lu_falls_back_to_the_exact_one(periodic, monkeypatc
         np.testing.assert_array_equal(getattr(failed, field), getattr(exact, field))
 
 
-@pytest.mark.parametrize("mode", ["rest", "next"])
-def test_a_stalled_local_step_sends_the_rest_or_the_next_iteration_global(periodic, mode):
+@pytest.mark.parametrize("mode, stalls", [("rest", 1), ("rest", 3), ("next", 1)])
+def test_a_stalled_local_step_sends_the_rest_or_the_next_iteration_global(periodic, mode,
+                                                                         stalls):
     """SolverSettings.local_stall_mode: local steps made to stall (their correction replaced
     by zero, so the residual cannot halve) are followed by global iterations; with "rest"
-    (local_stalls = 1) no local step comes after the first stall, with "next" local steps
-    resume after each global iteration. Either way the step meets the tolerances, and its
-    film agrees with a step solved globally to the tolerance's image (bound 2e-4 as above)."""
+    no local step comes after the ``local_stalls``-th stall (1, and 3 as meshes from 256²
+    have it: ``ehl.local_stalls_for``), with "next" local steps resume after each global
+    iteration. Either way the step meets the tolerances, and its film agrees with a step
+    solved globally to the tolerance's image (bound 2e-4 as above)."""
     import dataclasses
 
     from hipwear.lubrication.ehl import EHLSolver, StepInput
@@ -307,7 +309,8 @@ def test_a_stalled_local_step_sends_the_rest_or_the_next_iteration_global(period
         solver.reset()
         plain = solver.solve(inp, cyc.p[k], cyc.e[k])
         solver.settings = dataclasses.replace(original, local_threshold=0.01,
-                                              local_max_fraction=1.0, local_stall_mode=mode)
+                                              local_max_fraction=1.0, local_stall_mode=mode,
+                                              local_stalls=stalls)
         solver.reset()
         EHLSolver._local_solve, EHLSolver._global_solve = zero_local, counted_global
         sol = solver.solve(inp, cyc.p[k], cyc.e[k])
@@ -316,9 +319,9 @@ def test_a_stalled_local_step_sends_the_rest_or_the_next_iteration_global(period
         solver.settings = original
         solver.reset()
     seq = "".join(calls)
-    assert seq.startswith("LG")
+    assert seq.startswith("L" * stalls + "G")
     if mode == "rest":
-        assert seq.count("L") == 1
+        assert seq.count("L") == stalls
     else:
         assert "LGL" in seq  # a local step again after the global one
     np.testing.assert_allclose(sol.h, plain.h, rtol=2e-4)
@@ -597,6 +600,23 @@ def test_an_unknown_preconditioner_is_refused_by_name():
 
     with pytest.raises(ValueError, match="preconditioner = 'ilu'.*allowed: 'truncated'"):
         SolverSettings(preconditioner="ilu")
+
+
+def test_local_steps_go_on_after_two_stalls_from_256_cells():
+    # ehl.local_stalls_for (session 29): a global Newton iteration costs ≈ 10 local ones at
+    # 256², ≈ 5.5 at 128²; every mesh below 256² keeps one stall, so its results are unchanged
+    from hipwear.config import override_scenario, preset
+    from hipwear.lubrication.ehl import local_stalls_for
+    from hipwear.model import solver_settings
+
+    assert [local_stalls_for((n, n)) for n in (8, 64, 128, 255, 256, 384, 512)] == \
+        [1, 1, 1, 1, 3, 3, 3]
+    assert local_stalls_for((512, 128)) == local_stalls_for((128, 512)) == 1
+    assert solver_settings(preset("paper")).local_stalls == 3  # 256²
+    quick = preset("quick")
+    assert solver_settings(quick).local_stalls == 1
+    sc = override_scenario(quick, {"numerics.n_theta": 300, "numerics.n_phi": 260})
+    assert solver_settings(sc).local_stalls == 3
 
 
 def test_the_truncation_radius_grows_with_the_mesh(periodic):
