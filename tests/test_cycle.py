@@ -277,10 +277,10 @@ def test_a_stalled_local_step_sends_the_rest_or_the_next_iteration_global(period
                                                                          stalls):
     """SolverSettings.local_stall_mode: local steps made to stall (their correction replaced
     by zero, so the residual cannot halve) are followed by global iterations; with "rest"
-    no local step comes after the ``local_stalls``-th stall (1, and 3 as meshes from 256²
-    have it: ``ehl.local_stalls_for``), with "next" local steps resume after each global
-    iteration. Either way the step meets the tolerances, and its film agrees with a step
-    solved globally to the tolerance's image (bound 2e-4 as above)."""
+    no local step comes after the ``local_stalls``-th stall (the default 1, and the option
+    3), with "next" local steps resume after each global iteration. Either way the step
+    meets the tolerances, and its film agrees with a step solved globally to the tolerance's
+    image (bound 2e-4 as above)."""
     import dataclasses
 
     from hipwear.lubrication.ehl import EHLSolver, StepInput
@@ -600,23 +600,6 @@ def test_an_unknown_preconditioner_is_refused_by_name():
 
     with pytest.raises(ValueError, match="preconditioner = 'ilu'.*allowed: 'truncated'"):
         SolverSettings(preconditioner="ilu")
-
-
-def test_local_steps_go_on_after_two_stalls_from_256_cells():
-    # ehl.local_stalls_for (session 29): a global Newton iteration costs ≈ 10 local ones at
-    # 256², ≈ 5.5 at 128²; every mesh below 256² keeps one stall, so its results are unchanged
-    from hipwear.config import override_scenario, preset
-    from hipwear.lubrication.ehl import local_stalls_for
-    from hipwear.model import solver_settings
-
-    assert [local_stalls_for((n, n)) for n in (8, 64, 128, 255, 256, 384, 512)] == \
-        [1, 1, 1, 1, 3, 3, 3]
-    assert local_stalls_for((512, 128)) == local_stalls_for((128, 512)) == 1
-    assert solver_settings(preset("paper")).local_stalls == 3  # 256²
-    quick = preset("quick")
-    assert solver_settings(quick).local_stalls == 1
-    sc = override_scenario(quick, {"numerics.n_theta": 300, "numerics.n_phi": 260})
-    assert solver_settings(sc).local_stalls == 3
 
 
 def test_the_truncation_radius_grows_with_the_mesh(periodic):

@@ -24,7 +24,7 @@ from .config import Scenario
 from .grid import SphereGrid, cup_grid, head_grid
 from .lubrication import kernels
 from .lubrication.cycle import CycleSettings
-from .lubrication.ehl import EHLSolver, SolverSettings, local_stalls_for, truncation_for
+from .lubrication.ehl import EHLSolver, SolverSettings, truncation_for
 
 __all__ = [
     "Model",
@@ -123,7 +123,6 @@ def solver_settings(scenario: Scenario) -> SolverSettings:
                           load_tolerance=n.load_tolerance, max_iterations=n.max_iterations,
                           couette_scheme=n.couette_scheme,
                           truncation=truncation_for((n.n_theta, n.n_phi)),
-                          local_stalls=local_stalls_for((n.n_theta, n.n_phi)),
                           local_threshold=SolverSettings.local_threshold if n.local_newton
                           else 0.0)
 

@@ -56,7 +56,6 @@ __all__ = [
     "StepInput",
     "StepSolution",
     "EHLSolver",
-    "local_stalls_for",
     "truncation_for",
 ]
 
@@ -237,28 +236,6 @@ def truncation_for(shape: tuple[int, int]) -> int:
     updates 15 % cheaper, but not a whole run (NOTES.md, session 21).
     """
     return max(1, min(int(shape[0]), int(shape[1])) // 128)
-
-
-def local_stalls_for(shape: tuple[int, int]) -> int:
-    """``SolverSettings.local_stalls`` for a mesh of ``shape = (nθ, nφ)`` cells: 3 where the
-    shorter direction has at least 256 cells, 1 below (so every mesh below 256² keeps its
-    results bit for bit).
-
-    Why the mesh decides: a global Newton iteration (GMRES with the stored factorisation of
-    the step's instant, refreshed when it has aged) costs about ten local ones at 256² and
-    five or six at 128². In the first round of a later 256² update (the first march on the
-    new surfaces, ≈ 80 % of the update) 113 global solves took 0.32 s each, factorisations
-    included, and 216 local ones 0.034 s; at 128², 21 and 3.8 ms (session 29,
-    ``benchmarks/bench_rounds.py --serial``). So at 256² a step that goes on locally after a
-    stalled local step gains even where it needs more Krylov products. Whole 256² updates
-    from checkpoints, one process, one after the other (session 29,
-    ``benchmarks/results/rounds_session29.txt``): update 13 28.1 / 28.2 s against 38.6 /
-    34.5 s (−23 %), running-in update 3 89.4 against 108.0 s (−17 %), updates 9 and 12
-    −1 % and −4 % (one more round each: the march took another path within the
-    tolerances). Session 20 measured at 128² whole runs 5.6 min with 3 against 5.4 min with
-    1 (running in +27 %), hence 1 below 256².
-    """
-    return 3 if min(int(shape[0]), int(shape[1])) >= 256 else 1
 
 
 @dataclass(frozen=True, eq=False)
