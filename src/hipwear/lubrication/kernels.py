@@ -405,16 +405,11 @@ def halo_cells(phi, threshold, nt, nph, r):
     diagonally; no wrap) of a cell where ``|phi| > threshold``: ``np.flatnonzero`` of
     :func:`.ehl._dilate` of that mask, in one pass (the cells of a local Newton step;
     session 28: ≈ 1.5 % of a 64² step in numpy's temporaries)."""
-    hit = np.zeros((nt, nph), np.bool_)
-    for i in range(nt):
-        for j in range(nph):
-            if abs(phi[i * nph + j]) > threshold:
-                hit[i, j] = True
     # separable: first along θ, then along φ (the box is the product of the two ranges)
     rows = np.zeros((nt, nph), np.bool_)
     for i in range(nt):
         for j in range(nph):
-            if hit[i, j]:
+            if abs(phi[i * nph + j]) > threshold:
                 for ii in range(max(0, i - r), min(nt, i + r + 1)):
                     rows[ii, j] = True
     count = 0
