@@ -1,5 +1,6 @@
 """The segments' processes (hipwear.workers): the same answer as one process, loud failures."""
 
+import dataclasses
 import os
 import pickle
 import signal
@@ -22,8 +23,11 @@ TINY = {"name": "tiny-segments",
                      "cycles_per_update": 250_000, "total_cycles": 1_000_000}}
 
 
-def _steps(processes: bool, n: int = 3):
-    sim = Simulation(build_model(scenario_from_dict(TINY)), processes=processes)
+def _steps(processes: bool, n: int = 3, **settings):
+    model = build_model(scenario_from_dict(TINY))
+    if settings:  # a variant of the solver (as a benchmark makes one)
+        model.solver.settings = dataclasses.replace(model.solver.settings, **settings)
+    sim = Simulation(model, processes=processes)
     st = sim.initial_state()
     try:
         for _ in range(n):
@@ -51,6 +55,17 @@ def test_processes_give_the_one_process_answer_bit_for_bit():
         for key in d:
             assert np.array_equal(d[key], b.preconditioners[slot][key]), (slot, key)
     assert sim_b.bounds == segment_bounds(8, 2)
+
+
+def test_the_processes_solve_with_the_callers_solver_settings():
+    """A solver variant set on the model (not in the scenario) reaches the segments'
+    processes: with a tighter Newton tolerance, processes and one process agree bit for bit,
+    and both differ from the default (so the variant changed the solve)."""
+    _, a, _ = _steps(True, pressure_tolerance=1e-7)
+    _, b, _ = _steps(False, pressure_tolerance=1e-7)
+    _, c, _ = _steps(False)
+    assert np.array_equal(a.w_cup, b.w_cup) and np.array_equal(a.warm_h, b.warm_h)
+    assert not np.array_equal(a.warm_p, c.warm_p)
 
 
 def test_a_convergence_error_in_a_segment_process_reaches_the_caller_whole():

@@ -286,7 +286,10 @@ class Simulation:
         lubricated = not isinstance(self.law, wear_mod.ArchardLaw)
         if self.processes and self._pool is None and lubricated and state.warm_p is not None:
             # a lubricated update after the first: the segments' processes (hipwear.workers)
-            self._pool = SegmentPool(self.model.scenario, self.bounds)
+            # with this solver's settings, which may differ from the scenario's (a benchmark's
+            # variant): the segments' answer must not depend on where they are marched
+            self._pool = SegmentPool(self.model.scenario, self.bounds,
+                                     self.model.solver.settings)
             self._pool_live = None
         if not self._carrying:
             solver.reset()

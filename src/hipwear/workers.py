@@ -36,14 +36,17 @@ class WorkerError(RuntimeError):
     """A segment's process failed outside the solver (it died, or its answer was lost)."""
 
 
-def _serve(conn, scenario) -> None:
-    """The loop of one segment's process (module docstring)."""
+def _serve(conn, scenario, settings=None) -> None:
+    """The loop of one segment's process (module docstring); ``settings``: the
+    ``SolverSettings`` its solver uses (None: the scenario's)."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from .lubrication.cycle import run_segment
     from .model import build_model, cycle_settings
 
     model = build_model(scenario)
     solver = model.solver
+    if settings is not None:
+        solver.settings = settings
     s = model.samples
     settings = cycle_settings(scenario)
     count = [0]
@@ -107,16 +110,18 @@ class SegmentPool:
     """One process for each of the segments ``1..segments−1`` of ``scenario``'s cycle.
 
     :meth:`execute` marches a list of tasks: those of segment 0 with ``local`` (the caller's
-    own solver), the others in their processes, all at the same time."""
+    own solver), the others in their processes, all at the same time. ``settings``: the
+    ``SolverSettings`` of the processes' solvers, which should be the caller's (None: the
+    scenario's, which a caller that changed its solver's settings does not have)."""
 
-    def __init__(self, scenario, bounds):
+    def __init__(self, scenario, bounds, settings=None):
         self.bounds = tuple(bounds)
         ctx = mp.get_context("spawn")
         self._conns = []
         self._procs = []
         for _ in self.bounds[1:]:
             ours, theirs = ctx.Pipe()
-            proc = ctx.Process(target=_serve, args=(theirs, scenario), daemon=True,
+            proc = ctx.Process(target=_serve, args=(theirs, scenario, settings), daemon=True,
                                name="hipwear-segment")
             proc.start()
             theirs.close()
