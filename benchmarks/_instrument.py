@@ -40,3 +40,28 @@ def solver_fields(text: str, option: str, extra: tuple[str, ...] = ()) -> tuple[
             raise SystemExit(f"{option}: {key!r} is not a SolverSettings field; "
                              f"allowed: {', '.join((*types, *extra))}")
     return fields, flags
+
+
+def host() -> dict:
+    """The CPU these figures were measured on: its model, cores, the SIMD sets numpy and FFTW
+    may pick code by (another set gives other last bits, and so other counts along a wear
+    run: NOTES.md, Sensitivity of the wear path) and its cache, from ``/proc/cpuinfo``
+    (Linux; elsewhere the platform's processor string). The host moves a run's minutes by
+    up to ≈ 2× (docs/performance.md), so every benchmark record names it."""
+    import os
+    import platform
+
+    info = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count()}
+    try:
+        with open("/proc/cpuinfo") as fh:
+            text = fh.read()
+    except OSError:
+        return info
+    fields: dict[str, str] = {}
+    for line in text.splitlines():
+        key, _, val = line.partition(":")
+        fields.setdefault(key.strip(), val.strip())
+    flags = set(fields.get("flags", "").split())
+    info.update(cpu=fields.get("model name", info["cpu"]), cache=fields.get("cache size"),
+                simd=[f for f in ("avx2", "fma", "avx512f", "avx512vl") if f in flags])
+    return info

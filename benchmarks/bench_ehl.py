@@ -58,6 +58,7 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from _instrument import host  # noqa: E402
 from bench_run import numerics_fields  # noqa: E402
 
 from hipwear.config import override_scenario, preset  # noqa: E402
@@ -217,6 +218,10 @@ def main() -> None:
         ap.error(f"--settle = {a.settle!r}; must be a number ≥ 0 (0: no settling)")
     numerics = numerics_fields(a.numerics)
     rows = []
+    where = host()
+    print(f"host: {where['cpu']}, {where['cores']} cores, "
+          f"{', '.join(where.get('simd', [])) or 'no'} SIMD flags of note, "
+          f"cache {where.get('cache')}")
     print(f"couette_scheme = {a.couette_scheme or preset('paper').numerics.couette_scheme}; "
           "cold cycle from " + ("the coarse-to-fine start" if a.start == "coarse"
                                 else "scratch on its own mesh")
@@ -266,7 +271,7 @@ def main() -> None:
                   f"{b_['cycle_warm_s'] / a_['cycle_warm_s']:.2f}×{pair}")
     if a.json:
         with open(a.json, "w") as fh:
-            json.dump(rows, fh, indent=1)
+            json.dump([{**r, "host": where} for r in rows], fh, indent=1)
 
 
 if __name__ == "__main__":

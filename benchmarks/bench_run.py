@@ -51,7 +51,7 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from _instrument import count_deformations, solver_fields  # noqa: E402
+from _instrument import count_deformations, host, solver_fields  # noqa: E402
 
 from hipwear.config import (  # noqa: E402
     override_scenario,
@@ -165,7 +165,8 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
     tail_steps = [k for k in steps[-3:] if k]
     step_wu = (sum(tail) / sum(tail_steps) / wu if len(tail_steps) == len(tail)
                else float("nan"))
-    return {"n": n, "fresh": fresh, "work_unit_s": wu, "work_unit_after_s": wu_after,
+    return {"n": n, "host": host(), "fresh": fresh, "work_unit_s": wu,
+            "work_unit_after_s": wu_after,
             "solver": solver or {}, "build_s": t_build, "update_s": times,
             "deformations": deformations, "factorizations": factorizations,
             "local_factorizations": local_factorizations,
@@ -205,6 +206,9 @@ def main() -> None:
     a = ap.parse_args()
     solver, _ = solver_fields(a.solver, "--solver")
     rows = []
+    h = host()
+    print(f"host: {h['cpu']}, {h['cores']} cores, {', '.join(h.get('simd', [])) or 'no'} "
+          f"SIMD flags of note, cache {h.get('cache')}", flush=True)
     for n in (int(x) for x in a.sizes.split(",")):
         r = bench(n, a.updates, a.fresh, solver, a.progress, a.checkpoint,
                   numerics_fields(a.numerics), a.serial)
