@@ -16,7 +16,10 @@ preconditioners afresh, and the first starts cold on its own mesh), for a baseli
 in the same conditions. ``--solver`` sets ``SolverSettings`` fields (e.g. ``refresh_growth=0``)
 for a variant; ``--numerics`` overrides ``[numerics]`` keys of the scenario (e.g.
 ``periodicity_tolerance=1e-2``), checked as a configuration file's are. The work unit is
-timed before and after the run (contention shows as a difference); the deformation
+timed before and after the run (contention shows as a difference) and sampled after every
+update (ten evaluations while the segments' processes wait); the run in work units divides
+each update by the sample after it, because the host's speed drifts within a run by up to 2×
+(session 30: 0.657 ms before a run, 0.385 ms after it); the deformation
 evaluations and factorisations per update are counted, as the part of the cost that
 contention does not change. ``--json`` also keeps every update's rates, volumes and depths
 (``records``), by which a variant's accuracy is judged.
@@ -51,6 +54,7 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import numpy as np  # noqa: E402
 from _instrument import count_deformations, host, solver_fields  # noqa: E402
 
 from hipwear.config import (  # noqa: E402
@@ -59,7 +63,7 @@ from hipwear.config import (  # noqa: E402
     preset,
     scenario_hash,
 )
-from hipwear.elasticity import time_work_unit  # noqa: E402
+from hipwear.elasticity import WorkUnitTimer, time_work_unit  # noqa: E402
 from hipwear.model import build_model  # noqa: E402
 from hipwear.results import atomic_write  # noqa: E402
 from hipwear.simulation import Simulation, load_checkpoint, save_checkpoint  # noqa: E402
@@ -116,6 +120,10 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
         st, done, pieces = _resume(where, key, sim, sc)
     else:
         st, done, pieces = sim.initial_state(), [], []
+    # the work unit sampled after every update too (10 evaluations, milliseconds), while the
+    # segments' processes wait: the host's speed drifts within a run by up to 2× (session 30),
+    # so one timing before the run misstates the run in work units
+    timer = WorkUnitTimer(n)
     t = time.perf_counter()
     if st.updates_done:
         sim.prepare(st)  # the carried preconditioners, refactorised
@@ -133,7 +141,7 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
                "factorizations": model.solver.factorizations + w1["factorizations"] - f0,
                "local_factorizations": model.solver.local_factorizations
                + w1["local_factorizations"] - l0,
-               "piece": len(pieces) - 1}
+               "piece": len(pieces) - 1, "work_unit_s": float(np.median(timer(10)))}
         done.append(row)
         if where is not None:
             t = time.perf_counter()
@@ -159,12 +167,17 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
     tail = times[-3:]
     measured = todo == sim.n_updates
     total = t_build + sum(times) + (sim.n_updates - todo) * sum(tail) / len(tail)
+    # the same in work units, each update by the work unit sampled after it (the build by the
+    # one before the run, the extrapolated rest by the last sample)
+    wus = [r.get("work_unit_s", wu) for r in done]
+    total_wu = (t_build / wu + sum(t / w for t, w in zip(times, wus))
+                + (sim.n_updates - todo) * sum(tail) / len(tail) / wus[-1])
     steps = [r.get("steps_solved") for r in st.records]
     # the cost of a solved step in the last three updates, their factorisations included: the
     # warm-started step of a real run (bench_ehl's warm cycle is a 1 nm shift, an easier case)
     tail_steps = [k for k in steps[-3:] if k]
-    step_wu = (sum(tail) / sum(tail_steps) / wu if len(tail_steps) == len(tail)
-               else float("nan"))
+    step_wu = (sum(t / w for t, w in zip(tail, wus[-3:])) / sum(tail_steps)
+               if len(tail_steps) == len(tail) else float("nan"))
     return {"n": n, "host": host(), "fresh": fresh, "work_unit_s": wu,
             "work_unit_after_s": wu_after,
             "solver": solver or {}, "build_s": t_build, "update_s": times,
@@ -175,7 +188,8 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
             # the steps of the pre-cycles on the halved meshes (simulation.coarse_worn_cycle;
             # their deformations are not counted above: another mesh's work unit)
             "coarse_steps": [r.get("coarse_steps", 0) for r in st.records],
-            "measured": measured, "run_s": total, "run_wu": total / wu,
+            "measured": measured, "run_s": total, "run_wu_before": total / wu,
+            "run_wu": total_wu, "work_unit_samples_s": wus,
             "n_updates": sim.n_updates, "updates_run": todo, "pieces": pieces,
             "numerics": numerics or {}, "segments": len(sim.bounds),
             "processes": sim.processes,
@@ -235,7 +249,10 @@ def main() -> None:
               f"{len(dfm[-10:])}), factorisations {sum(fac)} (and "
               f"{sum(r['local_factorizations'])} local); a solved step of the last "
               f"three updates {r['late_step_wu']:.0f} WU; 2 Mc run "
-              f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU ({how}); volumes after it: cup "
+              f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU by the work unit sampled after "
+              f"every update (median {np.median(r['work_unit_samples_s']) * 1e3:.3f} ms, "
+              f"{min(r['work_unit_samples_s']) * 1e3:.3f}–{max(r['work_unit_samples_s']) * 1e3:.3f}"
+              f"; {r['run_wu_before']:.3g} WU by the one before) ({how}); volumes after it: cup "
               f"{r['cup_volume']:.7e}, head {r['head_volume']:.7e} m³", flush=True)
     if a.json:
         with open(a.json, "w") as fh:
