@@ -36,8 +36,8 @@ class WorkerError(RuntimeError):
     """A segment's process failed outside the solver (it died, or its answer was lost)."""
 
 
-def _serve(conn, scenario, settings=None) -> None:
-    """The loop of one segment's process (module docstring); ``settings``: the
+def _serve(conn, scenario, solver_settings=None) -> None:
+    """The loop of one segment's process (module docstring); ``solver_settings``: the
     ``SolverSettings`` its solver uses (None: the scenario's)."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from .lubrication.cycle import run_segment
@@ -45,8 +45,8 @@ def _serve(conn, scenario, settings=None) -> None:
 
     model = build_model(scenario)
     solver = model.solver
-    if settings is not None:
-        solver.settings = settings
+    if solver_settings is not None:
+        solver.settings = solver_settings
     s = model.samples
     settings = cycle_settings(scenario)
     count = [0]
