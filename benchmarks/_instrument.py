@@ -65,3 +65,10 @@ def host() -> dict:
     info.update(cpu=fields.get("model name", info["cpu"]), cache=fields.get("cache size"),
                 simd=[f for f in ("avx2", "fma", "avx512f", "avx512vl") if f in flags])
     return info
+
+
+def host_line(info: dict) -> str:
+    """:func:`host` as the line a benchmark prints first."""
+    return (f"host: {info['cpu']}, {info['cores']} cores, "
+            f"{', '.join(info.get('simd', [])) or 'no'} SIMD flags of note, "
+            f"cache {info.get('cache')}")

@@ -58,7 +58,7 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from _instrument import host  # noqa: E402
+from _instrument import host, host_line  # noqa: E402
 from bench_run import numerics_fields  # noqa: E402
 
 from hipwear.config import override_scenario, preset  # noqa: E402
@@ -219,9 +219,7 @@ def main() -> None:
     numerics = numerics_fields(a.numerics)
     rows = []
     where = host()
-    print(f"host: {where['cpu']}, {where['cores']} cores, "
-          f"{', '.join(where.get('simd', [])) or 'no'} SIMD flags of note, "
-          f"cache {where.get('cache')}")
+    print(host_line(where))
     print(f"couette_scheme = {a.couette_scheme or preset('paper').numerics.couette_scheme}; "
           "cold cycle from " + ("the coarse-to-fine start" if a.start == "coarse"
                                 else "scratch on its own mesh")

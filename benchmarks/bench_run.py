@@ -55,7 +55,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from _instrument import count_deformations, host, solver_fields  # noqa: E402
+from _instrument import count_deformations, host, host_line, solver_fields  # noqa: E402
 
 from hipwear.config import (  # noqa: E402
     override_scenario,
@@ -220,9 +220,7 @@ def main() -> None:
     a = ap.parse_args()
     solver, _ = solver_fields(a.solver, "--solver")
     rows = []
-    h = host()
-    print(f"host: {h['cpu']}, {h['cores']} cores, {', '.join(h.get('simd', [])) or 'no'} "
-          f"SIMD flags of note, cache {h.get('cache')}", flush=True)
+    print(host_line(host()), flush=True)
     for n in (int(x) for x in a.sizes.split(",")):
         r = bench(n, a.updates, a.fresh, solver, a.progress, a.checkpoint,
                   numerics_fields(a.numerics), a.serial)

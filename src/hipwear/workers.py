@@ -110,19 +110,20 @@ class SegmentPool:
     """One process for each of the segments ``1..segments−1`` of ``scenario``'s cycle.
 
     :meth:`execute` marches a list of tasks: those of segment 0 with ``local`` (the caller's
-    own solver), the others in their processes, all at the same time. ``settings``: the
-    ``SolverSettings`` of the processes' solvers, which should be the caller's (None: the
-    scenario's, which a caller that changed its solver's settings does not have)."""
+    own solver), the others in their processes, all at the same time. ``solver_settings``:
+    the ``SolverSettings`` of the processes' solvers, which should be the caller's, as they
+    are when the pool is made (None: the scenario's, which a caller that changed its
+    solver's settings does not have)."""
 
-    def __init__(self, scenario, bounds, settings=None):
+    def __init__(self, scenario, bounds, solver_settings=None):
         self.bounds = tuple(bounds)
         ctx = mp.get_context("spawn")
         self._conns = []
         self._procs = []
         for _ in self.bounds[1:]:
             ours, theirs = ctx.Pipe()
-            proc = ctx.Process(target=_serve, args=(theirs, scenario, settings), daemon=True,
-                               name="hipwear-segment")
+            proc = ctx.Process(target=_serve, args=(theirs, scenario, solver_settings),
+                               daemon=True, name="hipwear-segment")
             proc.start()
             theirs.close()
             self._conns.append(ours)
