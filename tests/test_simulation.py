@@ -343,14 +343,20 @@ def test_a_running_in_update_from_the_halved_mesh_agrees_with_the_extrapolated_s
         monkeypatch):
     # the second update (the first on worn surfaces) starts from its periodic cycle on the
     # 16² mesh (coarse_worn_cycle); the 32² cycle from there is solved and tested as any
-    # other, so it agrees with the march from the extrapolated start within the tolerances
+    # other, so it agrees with the march from the extrapolated start within the tolerances.
+    # Here without the first update's coarse cycle in the state, so the start is the halved
+    # mesh's cycle itself (the test below: the corrected start, where there is one)
+    from dataclasses import replace
+
     from hipwear.simulation import coarse_worn_cycle
 
     sc = _scenario({"numerics": {"n_theta": 32, "n_phi": 32}})
     sim = Simulation(build_model(sc), coarse_start=16, precycle_coarsest=16)
     st1 = sim.step(sim.initial_state())
+    assert st1.coarse_h is not None and st1.coarse_h.shape == (8, 16, 16)
+    st1 = replace(st1, coarse_p=None, coarse_e=None, coarse_h=None)
     assert sim.precycle_due(st1)
-    # not where the halved mesh is under the limit (the default's 128 cells)
+    # not where the halved mesh is under the limit (the default's 64 cells)
     assert not Simulation(build_model(sc), coarse_start=16).precycle_due(st1)
     pre = sim.step(st1)
     off = Simulation(build_model(sc), coarse_start=16, precycle_coarsest=16)
@@ -369,7 +375,6 @@ def test_a_running_in_update_from_the_halved_mesh_agrees_with_the_extrapolated_s
     for name in ("w_cup", "w_head", "warm_h"):
         assert np.array_equal(getattr(again, name), getattr(pre, name)), name
     # the rule: the second update, then while the extrapolated start was ≥ the threshold off
-    from dataclasses import replace
     last = dict(pre.records[-1])
     assert sim.precycle_due(replace(pre, records=pre.records[:-1] + (
         {**last, "start_error": sim.precycle_error},))) is True
@@ -383,3 +388,113 @@ def test_a_running_in_update_from_the_halved_mesh_agrees_with_the_extrapolated_s
     assert coarse_worn_cycle(sim.model, hs, sim._warm_start(st1), 17) is None
     odd = build_model(_scenario({"numerics": {"n_theta": 33, "n_phi": 32}}))
     assert coarse_worn_cycle(odd, odd.h_static()[None], sim._warm_start(st1), 8) is None
+
+
+def test_a_running_in_start_corrected_by_the_halved_mesh_is_nearer_and_resumes_exactly(
+        tmp_path, monkeypatch):
+    # with the first update's 16² cycle in the state, the second update starts from the
+    # first update's 32² cycle moved by the exact static-film change and the 16² cycle's
+    # change (simulation._corrected_start), not from the 16² cycle itself
+    from dataclasses import replace
+
+    from hipwear.lubrication.cycle import run_periodic_cycle
+    from hipwear.model import cycle_settings
+    from hipwear.simulation import _WarmCycle, coarse_worn_cycle
+
+    sc = _scenario({"numerics": {"n_theta": 32, "n_phi": 32}})
+    sim = Simulation(build_model(sc), coarse_start=16, precycle_coarsest=16)
+    m, s = sim.model, sim.model.samples
+    st1 = sim.step(sim.initial_state())
+    assert np.array_equal(st1.warm_w_cup, np.zeros(m.grid.shape))  # solved on unworn ones
+    hs = sim.h_static(st1)
+    prev = sim._warm_start(st1)
+    ref, ref_static = sim._reference(st1)
+    assert np.array_equal(ref_static, sim.h_static(sim.initial_state()))
+    fixed, _ = coarse_worn_cycle(m, hs, prev, 16, sim._coarse_model, ref, ref_static)
+    plain, _ = coarse_worn_cycle(m, hs, prev, 16, sim._coarse_model)
+    # the periodic cycle on these surfaces, converged far past the run's tolerance (with a
+    # solver of its own: the run's keeps the state's preconditioners)
+    tight = replace(cycle_settings(sc), periodicity_tolerance=1e-6, max_cycles=40)
+    true = run_periodic_cycle(build_model(sc).solver, s.load, s.omega, s.dt, hs, m.cold, plain,
+                              tight)
+    at = [k0 - 1 for k0, _ in sim.bounds]  # the segments' start films decide the rounds
+
+    def worst(start):
+        return (np.abs(start.h[at] - true.h[at]) / true.h[at]).max(axis=(1, 2))
+
+    # nearer in the worst cell of every segment start. On this tiny, fast-wearing scenario
+    # every start is far (measured: 29 / 14 against 53 / 54 times the film; the 128² figures,
+    # where the start is within 1e-2 in all but ≈ 500 cells, are in NOTES.md, session 31)
+    assert np.all(worst(fixed) < 0.7 * worst(plain))
+    # the update: its start is the corrected one, and the cycle from it is solved and tested
+    # as any other, so the wear agrees with the extrapolated start's as in the test above
+    pre = sim.step(st1)
+    assert pre.records[-1]["coarse_steps"] > 0 and pre.coarse_h is not None
+    off_sim = Simulation(build_model(sc), coarse_start=16, precycle_coarsest=16)
+    monkeypatch.setattr(off_sim, "precycle_due", lambda state: False)
+    want = off_sim.step(st1).records[-1]
+    for key in ("cup_rate", "head_rate", "h_min"):
+        assert pre.records[-1][key] == pytest.approx(want[key], rel=2.5e-3), key
+    # the state carries what the next pre-cycle needs, through a checkpoint, and a fresh
+    # process repeats the update from it bit for bit
+    h = scenario_hash(sc)
+    back = load_checkpoint(save_checkpoint(st1, tmp_path / "c.npz", h), h)
+    for name in ("coarse_p", "coarse_e", "coarse_h", "warm_w_cup", "warm_w_head"):
+        assert np.array_equal(getattr(back, name), getattr(st1, name)), name
+    again = Simulation(build_model(sc), coarse_start=16, precycle_coarsest=16).step(back)
+    for name in ("w_cup", "w_head", "warm_h", "coarse_h"):
+        assert np.array_equal(getattr(again, name), getattr(pre, name)), name
+    # an update that is not pre-cycled keeps no coarse cycle (the next one would be stale)
+    later = off_sim.step(pre)
+    assert later.coarse_h is None and sim._reference(later) == (None, None)
+    assert isinstance(ref, _WarmCycle) and ref.coarse is not None
+    # from CORRECTED_BELOW cells on the halved mesh (256² in a run) the halved mesh's cycle
+    # is the start itself, and none is kept
+    import hipwear.simulation as simulation
+
+    monkeypatch.setattr(simulation, "CORRECTED_BELOW", 16)
+    fine = Simulation(build_model(sc), coarse_start=16, precycle_coarsest=16)
+    assert fine._reference(st1) == (None, None)
+    assert fine.step(fine.initial_state()).coarse_h is None
+
+
+def test_the_corrected_start_takes_the_static_change_exactly_and_the_coarse_change_smoothly():
+    # simulation._corrected_start on hand-made cycles (32² from 16²): a coarse change that is
+    # only the static film's change (restricted) moves the film by exactly that change and
+    # leaves p and e; a coarse pressure and load change linear in (θ, φ) is interpolated
+    # exactly in the interior; the pressure is clipped at 0 and the film floored at half
+    from hipwear.simulation import _corrected_start, _WarmCycle, halved_model
+
+    m = build_model(_scenario({"numerics": {"n_theta": 32, "n_phi": 32}}))
+    c = halved_model(m)
+    n = 3
+    rng = np.random.default_rng(1)
+    f_h = 1e-7 * (1 + rng.random((n, 32, 32)))
+    f_p = 1e6 * rng.random((n, 32, 32))
+    f_e = rng.random((n, 3)) * 1e-6
+    o_h = 1e-7 * (1 + rng.random((n, 16, 16)))
+    o_p = 1e6 * rng.random((n, 16, 16))
+    o_e = rng.random((n, 3)) * 1e-6
+    ref = _WarmCycle(f_p, f_e, f_h, coarse=_WarmCycle(o_p, o_e, o_h))
+    dhs = 2e-8 * rng.random((n, 32, 32))  # the wear's sharp change, cell by cell
+    r_dhs = dhs.reshape(n, 16, 2, 16, 2).mean(axis=(2, 4))
+    got = _corrected_start(c, m, ref, dhs, _WarmCycle(o_p, o_e, o_h + r_dhs))
+    assert np.allclose(got.h, f_h + dhs, rtol=1e-12, atol=0)
+    assert np.allclose(got.p, f_p, rtol=0, atol=1e-6) and np.array_equal(got.e, f_e)
+    assert got.coarse.h is not None and got.coarse.h.shape == (n, 16, 16)
+    # a pressure change linear in the cell indices, and a load change
+    th_c, ph_c = c.grid.mesh()
+    th, ph = m.grid.mesh()
+    lin_c = 3e5 * th_c + 1e5 * ph_c
+    de = np.array([1e-7, -2e-7, 3e-7])
+    got = _corrected_start(c, m, ref, np.zeros_like(dhs),
+                           _WarmCycle(o_p + lin_c, o_e + de, o_h))
+    inner = (slice(None), slice(1, -1), slice(1, -1))  # bilinear is exact between centres
+    want = np.maximum(f_p + 3e5 * th + 1e5 * ph, 0.0)
+    assert np.allclose(got.p[inner], want[inner], rtol=1e-12, atol=1e-6)
+    assert np.allclose(got.e, f_e + de, rtol=1e-12, atol=0)
+    assert np.allclose(got.h, f_h, rtol=1e-12, atol=0)
+    # clipping: a coarse pressure fall larger than the pressure, a film fall past half
+    got = _corrected_start(c, m, ref, np.zeros_like(dhs),
+                           _WarmCycle(o_p - 1e7, o_e, o_h - 1e-6))
+    assert np.all(got.p == 0.0) and np.array_equal(got.h, 0.5 * f_h)

@@ -5,9 +5,10 @@ For each update ``k`` (Eq. 10):
 1. the head's accumulated wear is seen by the cup mesh through ``Q(t_j)`` at every step ``j``,
    giving the film's static part ``c + f_cup + w_cup + w_head(Q(t_j)ᵀ n)`` per step (Eq. 16);
 2. a periodic transient cycle is solved, warm-started from the previous update's cycle
-   (lubricated mode; while the joint runs in, from the update's own periodic cycle on the
-   halved mesh, :func:`coarse_worn_cycle`), or a dry elastic contact at every step (dry
-   Archard mode);
+   (lubricated mode; while the joint runs in, from the last cycle moved by the wear's change
+   of the static film and by the change of the update's own periodic cycle on the halved
+   mesh, :func:`coarse_worn_cycle`), or a dry elastic contact at every step (dry Archard
+   mode);
 3. its wear (Eq. 6–9) on the cup and head meshes is multiplied by the cycles of the update and
    added to both surfaces (Eq. 10); volumes come from the exact cell areas (Eq. 11–12).
 
@@ -76,9 +77,21 @@ COARSE_START = 48
 # record "start_error"), and so does the second update (the first on worn surfaces) ...
 PRECYCLE_ERROR = 1.0
 # ... where the halved mesh has at least this many cells per direction (the paper's 256²:
-# 1.95x on a running-in update; at 128² the 64² cycle is too far from the fine one to gain,
-# NOTES.md, session 26); its own cycle may start from coarser ones (down to COARSE_START)
-PRECYCLE_COARSEST = 128
+# 1.95x on a running-in update, session 26; 128² since session 31, when the fine start became
+# the last fine cycle corrected by the halved mesh's change, not the halved mesh's cycle
+# itself, which at 64² is too far from the 128² one to gain; NOTES.md); its own cycle may
+# start from coarser ones (down to COARSE_START)
+PRECYCLE_COARSEST = 64
+# the pre-cycle corrects the last fine cycle by the halved mesh's change where the halved mesh
+# has fewer cells per direction than this (128²), and is the start itself from there on
+# (256²): measured over running-in updates 2–5 at 256², the corrected start solved 24 % more
+# deformations and 75 % more factorisations than the 128² cycle itself (session 31)
+CORRECTED_BELOW = 128
+# the Newton pressure tolerance of those halved-mesh cycles (the scenario's where that is
+# looser): a start only needs to be near, and at 1e-4 a 64² running-in cycle took 1.8 against
+# 4.5 s with films within 1.4e-2 of the 1e-6 one, against the coarse mesh's own difference
+# from the fine one of 0.3–0.9 in the cells that matter (session 31)
+PRECYCLE_PRESSURE_TOLERANCE = 1e-4
 
 
 class CheckpointError(ValueError):
@@ -105,6 +118,14 @@ class SimulationState:
     warm_prev_p: np.ndarray | None = None
     warm_prev_e: np.ndarray | None = None
     warm_prev_h: np.ndarray | None = None
+    # the halved mesh's periodic cycle on the surfaces of warm_* (the first update's coarse
+    # start or a pre-cycle's, coarse_worn_cycle), per step; None where that update had none
+    coarse_p: np.ndarray | None = None
+    coarse_e: np.ndarray | None = None
+    coarse_h: np.ndarray | None = None
+    # the wear of cup and head that warm_* (and coarse_*) were solved on
+    warm_w_cup: np.ndarray | None = None
+    warm_w_head: np.ndarray | None = None
     first_cycle: dict | None = None  # per-step wear and section means of the first cycle
     last_cycle: dict | None = None
     seconds: float = 0.0
@@ -243,15 +264,23 @@ class Simulation:
         info = {}
         if prev is None:
             # the first update: from the periodic cycle of a coarser mesh where there is one
-            # (first_cycle), else from a cold steady solve and a start-up march
-            cyc = first_cycle(m, h_static, settings, self.coarse_start)
+            # (first_cycle), else from a cold steady solve and a start-up march; that coarse
+            # cycle is kept as the reference of the second update's start (coarse_worn_cycle)
+            try:
+                start = coarse_start_cycle(m, self.coarse_start)
+            except ConvergenceError:
+                start = None
+            cyc = first_cycle(m, h_static, settings, self.coarse_start, start=start)
+            info["coarse"] = start.coarse if start is not None and self._corrects else None
         else:
             start, coarse_steps = prev, 0
+            info["coarse"] = None
             if self.precycle_due(state):
                 pre = coarse_worn_cycle(m, h_static, prev, self.coarse_start,
-                                        self._coarse_model)
+                                        self._coarse_model, *self._reference(state))
                 if pre is not None:
                     start, coarse_steps = pre
+                    info["coarse"] = start.coarse if self._corrects else None
             # in segments (one segment: run_periodic_cycle step for step), segments 1.. in
             # their processes where there are some
             def local(task):
@@ -268,9 +297,28 @@ class Simulation:
             # how far the extrapolated start films of the segments were from the periodic
             # ones (what decides the next update's pre-cycle)
             at = [k0 - 1 for k0, _ in self.bounds]
-            info = dict(start_error=float(np.max(np.abs(cyc.h[at] - prev.h[at]) / prev.h[at])),
-                        coarse_steps=int(coarse_steps))
+            info.update(
+                start_error=float(np.max(np.abs(cyc.h[at] - prev.h[at]) / prev.h[at])),
+                coarse_steps=int(coarse_steps))
         return cyc, cyc.p, cyc.h, info
+
+    @property
+    def _corrects(self) -> bool:
+        """Whether a pre-cycle corrects the last cycle (the halved mesh under
+        ``CORRECTED_BELOW`` cells per direction), so that the halved mesh's cycles are kept."""
+        return min(self.model.grid.shape) // 2 < CORRECTED_BELOW
+
+    def _reference(self, state: SimulationState) -> tuple:
+        """What a pre-cycle's start is corrected from (:func:`coarse_worn_cycle`): the last
+        cycle with the halved mesh's cycle on the same surfaces, and those surfaces' static
+        film; ``(None, None)`` where the state has no such coarse cycle or the mesh is too
+        fine for a corrected start (``CORRECTED_BELOW``)."""
+        if state.coarse_h is None or state.warm_w_cup is None or not self._corrects:
+            return None, None
+        ref = _WarmCycle(state.warm_p, state.warm_e, state.warm_h,
+                         coarse=_WarmCycle(state.coarse_p, state.coarse_e, state.coarse_h))
+        then = replace(state, w_cup=state.warm_w_cup, w_head=state.warm_w_head)
+        return ref, self.h_static(then)
 
     @property
     def _carrying(self) -> bool:
@@ -375,6 +423,7 @@ class Simulation:
             # the preconditioners have moved on from the state's: a retry refactorises them
             self._live = self._pool_live = None
             raise
+        coarse = info.pop("coarse", None)
         cw = wear_mod.cycle_wear(self.law, m.grid, self.head_sampler, p, h, m.samples.omega,
                                  m.samples.dt, cycles_done=state.cycles_done)
         if dry and self.law.running_in_cycles:
@@ -428,7 +477,10 @@ class Simulation:
             map_updates += (k + 1,)
         warm = dict(warm_p=cyc.p, warm_e=cyc.e, warm_h=getattr(cyc, "h", None),
                     warm_prev_p=state.warm_p, warm_prev_e=state.warm_e,
-                    warm_prev_h=state.warm_h)
+                    warm_prev_h=state.warm_h, warm_w_cup=state.w_cup, warm_w_head=state.w_head,
+                    coarse_p=None if coarse is None else coarse.p,
+                    coarse_e=None if coarse is None else coarse.e,
+                    coarse_h=None if coarse is None else coarse.h)
         pre = None
         if self._carrying and not dry and not rec["final"]:
             # (a finished run's checkpoint carries none: no update follows it)
@@ -501,9 +553,9 @@ def _coarse_settings(model: Model):
     return replace(base, periodicity_tolerance=max(base.periodicity_tolerance, 1e-2))
 
 
-def _to_fine(coarse: Model, model: Model, cyc) -> _WarmCycle:
-    """A coarse cycle interpolated bilinearly to the mesh of ``model`` (p, h per step; e as
-    it is), the interpolation weights computed once for all steps."""
+def _prolongation(coarse: Model, model: Model) -> Callable[[np.ndarray], np.ndarray]:
+    """Bilinear interpolation from the mesh of ``coarse`` to that of ``model`` of per-step
+    fields ``(n, nθ_c, nφ_c)``, the weights computed once."""
     th, ph = model.grid.mesh()
     index, weight, _ = bilinear_weights(coarse.grid, th, ph)
 
@@ -511,7 +563,45 @@ def _to_fine(coarse: Model, model: Model, cyc) -> _WarmCycle:
         return np.stack([np.sum(weight * np.asarray(x, float).ravel()[index],
                                 axis=0).reshape(th.shape) for x in f])
 
-    return _WarmCycle(fine(cyc.p), np.array(cyc.e, float), fine(cyc.h))
+    return fine
+
+
+def _to_fine(coarse: Model, model: Model, cyc) -> _WarmCycle:
+    """A coarse cycle interpolated bilinearly to the mesh of ``model`` (p, h per step; e as
+    it is), keeping the coarse cycle itself (``coarse``)."""
+    fine = _prolongation(coarse, model)
+    e = np.array(cyc.e, float)
+    return _WarmCycle(fine(cyc.p), e, fine(cyc.h),
+                      coarse=_WarmCycle(np.asarray(cyc.p), e, np.asarray(cyc.h)))
+
+
+def _corrected_start(coarse: Model, model: Model, reference: _WarmCycle, dh_static: np.ndarray,
+                     cyc) -> _WarmCycle:
+    """The start of a pre-cycled wear update on the mesh of ``model``: the cycle
+    ``reference`` of the update before (with ``reference.coarse``, the halved mesh's cycle on
+    the same surfaces) moved by what changed since, ``dh_static`` (the static film's change,
+    per step, on this mesh) and the halved mesh's change from ``reference.coarse`` to ``cyc``:
+
+    p = max(p_ref + I Δp_c, 0),   e = e_ref + Δe_c,
+    h = max(h_ref + Δh_s + I(Δh_c − R Δh_s), h_ref / 2)
+
+    with I the bilinear interpolation to this mesh and R the 2×2 restriction. The film's
+    static part (the wear itself, sharp at the scar's edge) is taken exactly; the coarse mesh
+    gives only how the rest of the film (e·n and the deflection, Eq. 16) and the pressure
+    moved, and its own discretisation error, the same in both coarse cycles, cancels. The
+    floor is the one of the extrapolated start (:meth:`Simulation._warm_start`). Keeps
+    ``cyc`` as ``coarse``. Measured at 128² (NOTES.md, session 31): running-in updates 2–9
+    solve 51 000 against 86 000 deformations from the extrapolated start, and 75 000 from the
+    halved mesh's cycle itself."""
+    fine = _prolongation(coarse, model)
+    old = reference.coarse
+    dh_s = np.broadcast_to(np.asarray(dh_static, float), reference.h.shape)
+    dp = fine(np.asarray(cyc.p) - old.p)
+    dg = fine(np.asarray(cyc.h) - old.h - restrict(dh_s))
+    e = np.array(cyc.e, float)
+    return _WarmCycle(np.maximum(reference.p + dp, 0.0), reference.e + (e - old.e),
+                      np.maximum(reference.h + dh_s + dg, 0.5 * reference.h),
+                      coarse=_WarmCycle(np.asarray(cyc.p), e, np.asarray(cyc.h)))
 
 
 def coarse_start_cycle(model: Model, coarsest: int = COARSE_START,
@@ -542,30 +632,42 @@ def coarse_start_cycle(model: Model, coarsest: int = COARSE_START,
 
 def coarse_worn_cycle(model: Model, h_static: np.ndarray, previous: _WarmCycle,
                       coarsest: int = COARSE_START,
-                      coarse_model: Callable[[Model], Model] | None = None
+                      coarse_model: Callable[[Model], Model] | None = None,
+                      reference: _WarmCycle | None = None,
+                      reference_static: np.ndarray | None = None
                       ) -> tuple[_WarmCycle, int] | None:
-    """A start for a wear update's cycle on worn surfaces: the periodic cycle of the same
-    update on the mesh halved in both directions, interpolated bilinearly to this mesh (p, h
-    per step; e as it is), with the steps it solved (coarser meshes' included). ``None``
-    where the mesh is odd or halving it would go below ``coarsest``, or where the coarse
-    cycle fails (:class:`ConvergenceError`; the update then starts from ``previous``).
+    """A start for a wear update's cycle on worn surfaces, from the periodic cycle of the same
+    update on the mesh halved in both directions, with the steps it solved (coarser meshes'
+    included); the halved mesh's cycle is kept as the start's ``coarse``. ``None`` where the
+    mesh is odd or halving it would go below ``coarsest``, or where the coarse cycle fails
+    (:class:`ConvergenceError`; the update then starts from ``previous``).
 
     On the halved mesh the static film (Eq. 16 without e and δ) is the coarse model's own
     unworn one plus the worn part of ``h_static`` (cup wear and the head wear seen at each
-    step) restricted by 2×2 means (:func:`grid.restrict`), and the cycle starts from
-    ``previous`` restricted, itself from the cycle of the mesh halved again where there is
-    one (recursively, as :func:`coarse_start_cycle`). It is solved with a fresh solver (no
-    carried preconditioners, so the update stays a function of its state) to a periodicity
-    of 1e-2, as the first update's coarse start. ``coarse_model(model)`` gives the halved
-    mesh's model (:func:`halved_model` if ``None``).
+    step) restricted by 2×2 means (:func:`grid.restrict`). With ``reference`` (the last
+    cycle, whose ``coarse`` is the halved mesh's cycle on its surfaces, whose static film was
+    ``reference_static``) the coarse cycle starts from ``reference.coarse`` and the start is
+    ``reference`` corrected by the coarse change (:func:`_corrected_start`). Without, the
+    coarse cycle starts from ``previous`` restricted, itself from the cycle of the mesh
+    halved again where there is one (recursively, as :func:`coarse_start_cycle`), and the
+    start is the coarse cycle interpolated bilinearly (p, h per step; e as it is). The coarse
+    cycle is solved with a fresh solver (no carried preconditioners, so the update stays a
+    function of its state) to a periodicity of 1e-2, as the first update's coarse start,
+    and, with a reference, to a Newton pressure tolerance of ``PRECYCLE_PRESSURE_TOLERANCE``
+    (or the scenario's, if looser). ``coarse_model(model)`` gives the halved mesh's model
+    (:func:`halved_model` if ``None``). :class:`Simulation` passes a reference where the
+    halved mesh has fewer than ``CORRECTED_BELOW`` cells per direction (128²: the 64² cycle
+    is 0.3–0.9 off the fine one in the cells that matter); on finer meshes the halved mesh's
+    cycle itself is the better start (256², session 31).
 
     Why: while the joint runs in, the wear of an update moves the periodic film far from
     the start extrapolated from the updates before (2.5–75 × the film in swing-phase cells,
     NOTES.md), and the march then needs 3–8 cycles (rounds of its segments) to forget it.
-    From the halved mesh's cycle the fine cycle starts within the coarse mesh's
-    discretisation error (≈ 0.3–0.9 in those cells), which one cycle contracts to ≈ 3e-3.
-    The fine cycle is solved and tested as any other, so the start changes the result only
-    within the periodicity tolerance (``tests/test_simulation.py``).
+    The halved mesh's cycle itself is within its discretisation error (≈ 0.3–0.9 in those
+    cells) of the fine one at 128²; corrected by its change only, the start is within
+    0.1–0.5 in a few cells and 1e-2 in all but ≈ 150–650 (128², session 31). The fine
+    cycle is solved and tested as any other, so the start changes the result only within
+    the periodicity tolerance (``tests/test_simulation.py``).
     """
     if not _halvable(model, coarsest):
         return None
@@ -573,42 +675,60 @@ def coarse_worn_cycle(model: Model, h_static: np.ndarray, previous: _WarmCycle,
     coarse = coarse_model(model)
     # (h_static: per step, or one film for all steps)
     hs = coarse.h_static() + restrict(np.asarray(h_static) - model.h_static())
-    start = _WarmCycle(restrict(previous.p), np.array(previous.e, float),
-                       restrict(previous.h))
     steps = 0
-    deeper = coarse_worn_cycle(coarse, hs, start, coarsest, coarse_model)
-    if deeper is not None:
-        start, steps = deeper
+    if reference is not None:
+        start = reference.coarse
+    else:
+        start = _WarmCycle(restrict(previous.p), np.array(previous.e, float),
+                           restrict(previous.h))
+        deeper = coarse_worn_cycle(coarse, hs, start, coarsest, coarse_model)
+        if deeper is not None:
+            start, steps = deeper
     s = coarse.samples
-    coarse.solver.reset()
+    solver = coarse.solver
+    own = solver.settings
+    if reference is not None:
+        solver.settings = replace(own, pressure_tolerance=max(own.pressure_tolerance,
+                                                              PRECYCLE_PRESSURE_TOLERANCE))
+    solver.reset()
     try:
-        cyc = run_periodic_cycle(coarse.solver, s.load, s.omega, s.dt, hs, coarse.cold, start,
+        cyc = run_periodic_cycle(solver, s.load, s.omega, s.dt, hs, coarse.cold, start,
                                  _coarse_settings(model))
     except ConvergenceError:
         return None
     finally:
-        coarse.solver.reset()
-    return _to_fine(coarse, model, cyc), steps + int(cyc.steps_solved)
+        solver.reset()
+        solver.settings = own
+    steps += int(cyc.steps_solved)
+    if reference is not None:
+        dh = np.asarray(h_static) - np.asarray(reference_static)
+        return _corrected_start(coarse, model, reference, dh, cyc), steps
+    return _to_fine(coarse, model, cyc), steps
 
 
 def first_cycle(model: Model, h_static: np.ndarray | None = None, settings=None,
                 coarsest: int = COARSE_START,
-                progress: Callable[[str, int, int], None] | None = None) -> CycleResult:
+                progress: Callable[[str, int, int], None] | None = None,
+                start: _WarmCycle | None | str = "coarse") -> CycleResult:
     """The periodic cycle on the unworn surfaces of ``model`` (``h_static``: the model's own
     by default; ``settings``: the scenario's cycle settings by default), started from
     :func:`coarse_start_cycle` where there is one and it succeeds, otherwise (or if the cycle
     from it fails) cold, from scratch (``coarsest = 0``: always cold). What a wear run's
     first update and ``hipwear cycle`` solve. ``progress(mesh, k, n)`` is told each solved
-    step, ``mesh`` naming the mesh (``"128×128"``), coarse ones included."""
+    step, ``mesh`` naming the mesh (``"128×128"``), coarse ones included. ``start``: that
+    coarse start computed already (``None``: there is none), instead of ``"coarse"``."""
     s = model.samples
     h_static = model.h_static() if h_static is None else h_static
     settings = cycle_settings(model.scenario) if settings is None else settings
     label = "×".join(str(k) for k in model.grid.shape)
     on_step = None if progress is None else (lambda k, n: progress(label, k, n))
-    try:
-        prev = coarse_start_cycle(model, coarsest, progress)
-    except ConvergenceError:
-        prev = None
+    if isinstance(start, str):
+        try:
+            prev = coarse_start_cycle(model, coarsest, progress)
+        except ConvergenceError:
+            prev = None
+    else:
+        prev = start
     if prev is not None:
         try:
             return run_periodic_cycle(model.solver, s.load, s.omega, s.dt, h_static,
@@ -626,6 +746,8 @@ class _WarmCycle:
     p: np.ndarray
     e: np.ndarray
     h: np.ndarray
+    # the halved mesh's cycle this one was interpolated or corrected from (_to_fine)
+    coarse: _WarmCycle | None = None
     h_min: np.ndarray = field(init=False)
 
     def __post_init__(self):
@@ -643,7 +765,7 @@ class _DryCycle:
 
 # --- checkpoints ---------------------------------------------------------------------------------
 _ARRAYS = ("w_cup", "w_head", "warm_p", "warm_e", "warm_h", "warm_prev_p", "warm_prev_e",
-           "warm_prev_h")
+           "warm_prev_h", "coarse_p", "coarse_e", "coarse_h", "warm_w_cup", "warm_w_head")
 
 
 def save_checkpoint(state: SimulationState, path: str | Path, scenario_hash: str) -> Path:
@@ -720,7 +842,9 @@ def load_checkpoint(path: str | Path, scenario_hash: str | None = None) -> Simul
         map_updates=tuple(meta["map_updates"]),
         warm_p=data.get("warm_p"), warm_e=data.get("warm_e"), warm_h=data.get("warm_h"),
         warm_prev_p=data.get("warm_prev_p"), warm_prev_e=data.get("warm_prev_e"),
-        warm_prev_h=data.get("warm_prev_h"),
+        warm_prev_h=data.get("warm_prev_h"), coarse_p=data.get("coarse_p"),
+        coarse_e=data.get("coarse_e"), coarse_h=data.get("coarse_h"),
+        warm_w_cup=data.get("warm_w_cup"), warm_w_head=data.get("warm_w_head"),
         first_cycle=cycles["first_cycle"], last_cycle=cycles["last_cycle"],
         seconds=float(meta.get("seconds", 0.0)), preconditioners=pre,
     )
