@@ -87,10 +87,10 @@ PRECYCLE_COARSEST = 64
 # (256²): measured over running-in updates 2–5 at 256², the corrected start solved 24 % more
 # deformations and 75 % more factorisations than the 128² cycle itself (session 31)
 CORRECTED_BELOW = 128
-# the Newton pressure tolerance of those halved-mesh cycles (the scenario's where that is
-# looser): a start only needs to be near, and at 1e-4 a 64² running-in cycle took 1.8 against
-# 4.5 s with films within 1.4e-2 of the 1e-6 one, against the coarse mesh's own difference
-# from the fine one of 0.3–0.9 in the cells that matter (session 31)
+# the Newton pressure tolerance of the corrected starts' halved-mesh cycles (the scenario's
+# where that is looser): a start only needs to be near, and at 1e-4 a 64² running-in cycle
+# took 1.8 against 4.5 s with films within 1.4e-2 of the 1e-6 one, against the coarse mesh's
+# own difference from the fine one of 0.3–0.9 in the cells that matter (session 31)
 PRECYCLE_PRESSURE_TOLERANCE = 1e-4
 
 
@@ -123,7 +123,7 @@ class SimulationState:
     coarse_p: np.ndarray | None = None
     coarse_e: np.ndarray | None = None
     coarse_h: np.ndarray | None = None
-    # the wear of cup and head that warm_* (and coarse_*) were solved on
+    # the wear of cup and head that warm_* were solved on (kept with coarse_*: Δh_static)
     warm_w_cup: np.ndarray | None = None
     warm_w_head: np.ndarray | None = None
     first_cycle: dict | None = None  # per-step wear and section means of the first cycle
@@ -477,7 +477,9 @@ class Simulation:
             map_updates += (k + 1,)
         warm = dict(warm_p=cyc.p, warm_e=cyc.e, warm_h=getattr(cyc, "h", None),
                     warm_prev_p=state.warm_p, warm_prev_e=state.warm_e,
-                    warm_prev_h=state.warm_h, warm_w_cup=state.w_cup, warm_w_head=state.w_head,
+                    warm_prev_h=state.warm_h,
+                    warm_w_cup=None if coarse is None else state.w_cup,
+                    warm_w_head=None if coarse is None else state.w_head,
                     coarse_p=None if coarse is None else coarse.p,
                     coarse_e=None if coarse is None else coarse.e,
                     coarse_h=None if coarse is None else coarse.h)
@@ -591,8 +593,8 @@ def _corrected_start(coarse: Model, model: Model, reference: _WarmCycle, dh_stat
     moved, and its own discretisation error, the same in both coarse cycles, cancels. The
     floor is the one of the extrapolated start (:meth:`Simulation._warm_start`). Keeps
     ``cyc`` as ``coarse``. Measured at 128² (NOTES.md, session 31): running-in updates 2–9
-    solve 51 000 against 86 000 deformations from the extrapolated start, and 75 000 from the
-    halved mesh's cycle itself."""
+    solve ≈ 53 000 against 86 000 deformations from the extrapolated start, and 75 000 from
+    the halved mesh's cycle itself."""
     fine = _prolongation(coarse, model)
     old = reference.coarse
     dh_s = np.broadcast_to(np.asarray(dh_static, float), reference.h.shape)
