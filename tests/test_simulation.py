@@ -424,7 +424,7 @@ def test_a_running_in_start_corrected_by_the_halved_mesh_is_nearer_and_resumes_e
 
     # nearer in the worst cell of every segment start. On this tiny, fast-wearing scenario
     # every start is far (measured: 29 / 14 against 53 / 54 times the film; the 128² figures,
-    # where the start is within 1e-2 in all but ≈ 500 cells, are in NOTES.md, session 31)
+    # where the start is within 1e-2 in all but ≈ 150–650 cells, are in NOTES.md, session 31)
     assert np.all(worst(fixed) < 0.7 * worst(plain))
     # the update: its start is the corrected one, and the cycle from it is solved and tested
     # as any other, so the wear agrees with the extrapolated start's as in the test above
@@ -482,7 +482,7 @@ def test_the_corrected_start_takes_the_static_change_exactly_and_the_coarse_chan
     assert np.allclose(got.h, f_h + dhs, rtol=1e-12, atol=0)
     assert np.allclose(got.p, f_p, rtol=0, atol=1e-6) and np.array_equal(got.e, f_e)
     assert got.coarse.h is not None and got.coarse.h.shape == (n, 16, 16)
-    # a pressure change linear in the cell indices, and a load change
+    # a pressure change linear in (θ, φ), and a load change
     th_c, ph_c = c.grid.mesh()
     th, ph = m.grid.mesh()
     lin_c = 3e5 * th_c + 1e5 * ph_c
