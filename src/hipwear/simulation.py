@@ -568,13 +568,17 @@ def _prolongation(coarse: Model, model: Model) -> Callable[[np.ndarray], np.ndar
     return fine
 
 
+def _kept(cyc) -> _WarmCycle:
+    """The per-step (p, e, h) of a cycle as a warm start (what a start keeps as ``coarse``)."""
+    return _WarmCycle(np.asarray(cyc.p), np.array(cyc.e, float), np.asarray(cyc.h))
+
+
 def _to_fine(coarse: Model, model: Model, cyc) -> _WarmCycle:
     """A coarse cycle interpolated bilinearly to the mesh of ``model`` (p, h per step; e as
     it is), keeping the coarse cycle itself (``coarse``)."""
     fine = _prolongation(coarse, model)
-    e = np.array(cyc.e, float)
-    return _WarmCycle(fine(cyc.p), e, fine(cyc.h),
-                      coarse=_WarmCycle(np.asarray(cyc.p), e, np.asarray(cyc.h)))
+    kept = _kept(cyc)
+    return _WarmCycle(fine(kept.p), kept.e, fine(kept.h), coarse=kept)
 
 
 def _corrected_start(coarse: Model, model: Model, reference: _WarmCycle, dh_static: np.ndarray,
@@ -596,14 +600,12 @@ def _corrected_start(coarse: Model, model: Model, reference: _WarmCycle, dh_stat
     solve ≈ 53 000 against 86 000 deformations from the extrapolated start, and 75 000 from
     the halved mesh's cycle itself."""
     fine = _prolongation(coarse, model)
-    old = reference.coarse
+    old, new = reference.coarse, _kept(cyc)
     dh_s = np.broadcast_to(np.asarray(dh_static, float), reference.h.shape)
-    dp = fine(np.asarray(cyc.p) - old.p)
-    dg = fine(np.asarray(cyc.h) - old.h - restrict(dh_s))
-    e = np.array(cyc.e, float)
-    return _WarmCycle(np.maximum(reference.p + dp, 0.0), reference.e + (e - old.e),
-                      np.maximum(reference.h + dh_s + dg, 0.5 * reference.h),
-                      coarse=_WarmCycle(np.asarray(cyc.p), e, np.asarray(cyc.h)))
+    dp = fine(new.p - old.p)
+    dg = fine(new.h - old.h - restrict(dh_s))
+    return _WarmCycle(np.maximum(reference.p + dp, 0.0), reference.e + (new.e - old.e),
+                      np.maximum(reference.h + dh_s + dg, 0.5 * reference.h), coarse=new)
 
 
 def coarse_start_cycle(model: Model, coarsest: int = COARSE_START,
