@@ -16,7 +16,7 @@ from hipwear.lubrication.cycle import SegmentTask, segment_bounds
 from hipwear.lubrication.ehl import ConvergenceError
 from hipwear.model import build_model
 from hipwear.simulation import Simulation
-from hipwear.workers import SegmentPool, WorkerError
+from hipwear.workers import _SHARED_FROM, SegmentPool, WorkerError, _Link
 
 TINY = {"name": "tiny-segments",
         "numerics": {"n_theta": 16, "n_phi": 16, "steps_per_cycle": 8, "cycle_segments": 2,
@@ -93,6 +93,81 @@ def test_a_convergence_error_in_a_segment_process_reaches_the_caller_whole():
             pool.execute([task], local=None)
     finally:
         pool.close()
+
+
+def _links():
+    import multiprocessing as mp
+
+    a, b = mp.get_context("spawn").Pipe()
+    return _Link(a), _Link(b)
+
+
+def _through(src: _Link, dst: _Link, msg, shared: bool = True):
+    """``msg`` sent by ``src`` and received by ``dst``, the reader in a thread of its own (as
+    the other process reads in a pool: a pipe holds less than such a message)."""
+    import threading
+
+    out = []
+    reader = threading.Thread(target=lambda: out.append(dst.recv()))
+    reader.start()
+    src.send(msg, shared)
+    reader.join(timeout=60)
+    assert out, "the message did not arrive"
+    return out[0]
+
+
+def _same(x, y):
+    assert type(x) is type(y)
+    if isinstance(x, np.ndarray):
+        assert x.dtype == y.dtype and x.shape == y.shape
+        assert x.tobytes() == y.tobytes()  # every bit, NaN and −0 included
+    elif isinstance(x, (tuple, list)):
+        assert len(x) == len(y)
+        for u, v in zip(x, y):
+            _same(u, v)
+    elif isinstance(x, dict):
+        assert list(x) == list(y)
+        for k in x:
+            _same(x[k], y[k])
+    else:
+        assert x == y
+
+
+@pytest.mark.skipif(not hasattr(os, "memfd_create"), reason="shared regions need memfd")
+def test_a_large_message_goes_through_the_shared_region_bit_for_bit():
+    """The arrays of a large message go through the sender's shared region (made, then
+    remade larger), a small one through the pipe; what arrives equals what was sent in every
+    bit and type, owns its memory (the next message, written over the same region, leaves it
+    as it was) and leaves no descriptor open."""
+    fds = len(os.listdir("/proc/self/fd"))
+    a, b = _links()
+    rng = np.random.default_rng(3)
+    big = rng.standard_normal((50, 64, 64))
+    big[0, 0, :3] = [np.nan, -0.0, np.inf]
+    msg = ("run", {"p": big, "e": rng.standard_normal((50, 3)),
+                   "t": big[:, ::2, 1::3],  # not contiguous: in the pickle itself
+                   "i": np.arange(7, dtype=np.int32), "n": 3, "s": "x"})
+    try:
+        got = _through(a, b, msg)
+        _same(got, msg)
+        assert a._out is not None and len(a._out) >= big.nbytes
+        assert got[1]["p"].flags.writeable and got[1]["p"].flags.aligned
+        first = len(a._out)
+        larger = ("ok", rng.standard_normal((3, *big.shape)))
+        # the region grows: a new one, its descriptor sent with the message
+        _same(_through(a, b, larger), larger)
+        assert len(a._out) > first
+        assert not np.any(_through(a, b, ("ok", np.zeros_like(big)))[1])  # the same region
+        _same(got, msg)  # the first message's arrays are the receiver's own
+        small = ("ok", np.ones(_SHARED_FROM // 16))
+        _same(_through(b, a, small), small)
+        assert b._out is None  # under the threshold: through the pipe
+        _same(_through(b, a, msg, shared=False), msg)  # through the pipe when asked
+        assert b._out is None
+    finally:
+        a.close()
+        b.close()
+    assert len(os.listdir("/proc/self/fd")) == fds
 
 
 class _Warm:

@@ -535,9 +535,8 @@ def cycle_wear(law: Law, cup_grid: SphereGrid, head_sampler: HeadSampler, p: np.
         rate_field = np.zeros((n, n_cup))
         rate_field[step, cell] = rate
         rs = head_sampler.sample(rate_field.reshape(n, *cup_grid.shape))
-        s_step = np.searchsorted(head_sampler.offsets, np.arange(len(rs)), side="right") - 1
         sel = np.nonzero(rs > 0)[0]
-        s_step = s_step[sel]
+        s_step = np.searchsorted(head_sampler.offsets, sel, side="right") - 1
         s_cell = head_sampler.cells[sel]
         depth = rs[sel] * dt
     else:

@@ -21,19 +21,126 @@ closed or the process that owns the pool ends (their end of the pipe closes). Th
 * ``("changed",)``: answers the stored form of the preconditioners made or changed since
   the last ``restore`` or ``changed`` (``EHLSolver.stored_preconditioners``), by slot;
 * ``("trim",)``, ``("stop",)``.
+
+The arrays of a large message (a task's per-step fields, a segment's result, the stored
+preconditioners) do not go through the pipe: :class:`_Link` puts them in a shared memory
+region of the sending end, mapped by both ends, and sends only the rest of the pickle. The
+pipe copied them about five times (pickled in, written, read, unpickled out): a 20 MB task took
+30–80 ms to send at 128², while the main process waited, and the whole transfer of a later
+128² update was ≈ 7–10 % of its wall time (NOTES.md, session 32). The bytes are the same, so
+the answer is too, bit for bit.
 """
 
 from __future__ import annotations
 
+import mmap
 import multiprocessing as mp
 import os
 import pickle
+from multiprocessing import reduction
+
+import numpy as np
 
 __all__ = ["SegmentPool", "WorkerError"]
 
 
 class WorkerError(RuntimeError):
     """A segment's process failed outside the solver (it died, or its answer was lost)."""
+
+
+# the out-of-band bytes from which a message's arrays go through the shared region
+_SHARED_FROM = 1 << 16
+_ALIGN = 64
+
+
+class _Link:
+    """One end of a segment process's pipe (a ``multiprocessing`` connection over a Unix
+    socket). :meth:`send` pickles a message with protocol 5; where its out-of-band buffers
+    (the contiguous numpy arrays in it) hold at least ``_SHARED_FROM`` bytes and ``shared``
+    is true, they are copied into this end's shared region (an anonymous ``memfd`` mapped by
+    both ends, so nothing is left behind when a process is killed) and only the pickle's
+    in-band bytes and the buffers' places go through the pipe; the region is made, or
+    remade larger, as a message needs, and its descriptor then follows the message on the
+    socket. :meth:`recv` copies the buffers out of the other end's region at once, so the
+    sender may reuse its region for its next message once the receiver has answered one.
+
+    So a shared message must be one the other end answers before the next shared one is
+    sent the same way: a task (answered by its result) and every answer (the owner reads it
+    before it sends again). ``("restore", ...)``, which is not answered, goes through the
+    pipe (``shared=False``). Without ``os.memfd_create`` (not Linux) every message goes
+    through the pipe."""
+
+    def __init__(self, conn):
+        self.conn = conn
+        self._out: mmap.mmap | None = None  # this end's region
+        self._in: mmap.mmap | None = None   # the other end's, as last sent
+
+    def send(self, msg, shared: bool = True) -> None:
+        if not shared or not hasattr(os, "memfd_create"):
+            self.conn.send((0, msg))
+            return
+        bufs: list = []
+        head = pickle.dumps(msg, protocol=5, buffer_callback=bufs.append)
+        raws = [b.raw() for b in bufs]
+        if sum(r.nbytes for r in raws) < _SHARED_FROM:
+            self.conn.send((0, msg))
+            return
+        places, end = [], 0
+        for r in raws:
+            places.append((end, r.nbytes))
+            end += -(-r.nbytes // _ALIGN) * _ALIGN
+        fd = None
+        if self._out is None or len(self._out) < end:
+            size = max(end + end // 4, mmap.PAGESIZE)
+            fd = os.memfd_create("hipwear-segment", os.MFD_CLOEXEC)
+            try:
+                os.ftruncate(fd, size)
+                region = mmap.mmap(fd, size)
+            except BaseException:
+                os.close(fd)
+                raise
+            if self._out is not None:
+                self._out.close()
+            self._out = region
+        for (at, n), r in zip(places, raws):
+            self._out[at:at + n] = r
+        try:
+            self.conn.send((1, head, places, end, None if fd is None else len(self._out)))
+            if fd is not None:
+                reduction.send_handle(self.conn, fd, None)
+        finally:
+            if fd is not None:
+                os.close(fd)  # the mapping stays; the other end holds its own descriptor
+
+    def recv(self):
+        msg = self.conn.recv()
+        if msg[0] == 0:
+            return msg[1]
+        _, head, places, end, size = msg
+        if size is not None:
+            fd = reduction.recv_handle(self.conn)
+            try:
+                region = mmap.mmap(fd, size, access=mmap.ACCESS_READ)
+            finally:
+                os.close(fd)
+            if self._in is not None:
+                self._in.close()
+            self._in = region
+        data = np.empty(end, np.uint8)
+        view = memoryview(self._in)
+        try:
+            data[:] = np.frombuffer(view, np.uint8, count=end)
+        finally:
+            view.release()
+        mem = memoryview(data)
+        return pickle.loads(head, buffers=[mem[at:at + n] for at, n in places])
+
+    def close(self) -> None:
+        for region in (self._out, self._in):
+            if region is not None:
+                region.close()
+        self._out = self._in = None
+        self.conn.close()
 
 
 def _serve(conn, scenario, solver_settings=None) -> None:
@@ -57,6 +164,7 @@ def _serve(conn, scenario, solver_settings=None) -> None:
         return deform(x)
 
     solver.deform = counted  # the deformation evaluations, reported with every answer
+    link = _Link(conn)
     sent: dict[int, tuple] = {}
     pending: BaseException | None = None
 
@@ -66,7 +174,7 @@ def _serve(conn, scenario, solver_settings=None) -> None:
 
     while True:
         try:
-            msg = conn.recv()
+            msg = link.recv()
         except (EOFError, OSError):
             return  # the owner is gone
         kind = msg[0]
@@ -83,27 +191,27 @@ def _serve(conn, scenario, solver_settings=None) -> None:
         elif kind == "changed":
             now = solver.slot_versions()
             stored = solver.stored_preconditioners()
-            conn.send({k: stored[k] for k, m in now.items() if sent.get(k) != m})
+            link.send({k: stored[k] for k, m in now.items() if sent.get(k) != m})
             sent = now
         elif kind == "run":
             if pending is not None:
                 exc, pending = pending, None
-                _send(conn, ("error", exc, counts()))
+                _send(link, ("error", exc, counts()))
                 continue
             try:
                 run = run_segment(solver, s.load, s.omega, s.dt, model.cold, settings, msg[1])
             except Exception as exc:  # noqa: BLE001 (re-raised by the owner)
-                _send(conn, ("error", exc, counts()))
+                _send(link, ("error", exc, counts()))
             else:
-                conn.send(("ok", run, counts()))
+                link.send(("ok", run, counts()))
 
 
-def _send(conn, msg) -> None:
+def _send(link: _Link, msg) -> None:
     try:
         pickle.dumps(msg[1])
     except Exception:  # noqa: BLE001
         msg = (msg[0], RuntimeError(repr(msg[1])), msg[2])
-    conn.send(msg)
+    link.send(msg)
 
 
 class SegmentPool:
@@ -126,7 +234,7 @@ class SegmentPool:
                                daemon=True, name="hipwear-segment")
             proc.start()
             theirs.close()
-            self._conns.append(ours)
+            self._conns.append(_Link(ours))
             self._procs.append(proc)
         self._counts = [dict(deformations=0, factorizations=0, local_factorizations=0)
                         for _ in self._procs]
@@ -146,7 +254,9 @@ class SegmentPool:
         it forgets its preconditioners). Does not wait for it."""
         for s in range(1, len(self.bounds)):
             r = self.slots(s)
-            self._send(s, ("restore", {k: v for k, v in stored.items() if k in r}))
+            # not answered, so through the pipe (_Link)
+            self._send(s, ("restore", {k: v for k, v in stored.items() if k in r}),
+                       shared=False)
 
     def trim(self) -> None:
         for s in range(1, len(self.bounds)):
@@ -196,30 +306,30 @@ class SegmentPool:
         return {k: sum(c[k] for c in self._counts) for k in keys}
 
     def close(self) -> None:
-        for conn in self._conns:
+        for link in self._conns:
             try:
-                conn.send(("stop",))
+                link.send(("stop",))
             except (OSError, ValueError):
                 pass
         for proc in self._procs:
             proc.join(timeout=10)
             if proc.is_alive():
                 proc.terminate()
-        for conn in self._conns:
-            conn.close()
+        for link in self._conns:
+            link.close()
         self._conns, self._procs = [], []
 
     # --- the pipes -------------------------------------------------------------------------
-    def _send(self, s: int, msg) -> None:
+    def _send(self, s: int, msg, shared: bool = True) -> None:
         try:
-            self._conns[s - 1].send(msg)
+            self._conns[s - 1].send(msg, shared)
         except (OSError, ValueError) as exc:
             raise WorkerError(f"the process of cycle segment {s} is gone ({exc})") from exc
 
     def _recv(self, s: int):
         try:
             return self._conns[s - 1].recv()
-        except (EOFError, OSError) as exc:
+        except (EOFError, OSError, RuntimeError) as exc:  # (RuntimeError: a lost descriptor)
             proc = self._procs[s - 1]
             raise WorkerError(f"the process of cycle segment {s} ended (exit code "
                               f"{proc.exitcode}) before it answered") from exc
