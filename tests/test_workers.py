@@ -116,6 +116,17 @@ def _through(src: _Link, dst: _Link, msg, shared: bool = True):
     return out[0]
 
 
+def _root(a):
+    """The object that owns the memory of array ``a`` (through arrays and memoryviews)."""
+    while True:
+        if isinstance(a, np.ndarray) and a.base is not None:
+            a = a.base
+        elif isinstance(a, memoryview):
+            a = a.obj
+        else:
+            return a
+
+
 def _same(x, y):
     assert type(x) is type(y)
     if isinstance(x, np.ndarray):
@@ -152,6 +163,8 @@ def test_a_large_message_goes_through_the_shared_region_bit_for_bit():
         _same(got, msg)
         assert a._out is not None and len(a._out) >= big.nbytes
         assert got[1]["p"].flags.writeable and got[1]["p"].flags.aligned
+        # each array in memory of its own: one kept does not keep the message's others alive
+        assert _root(got[1]["p"]) is not _root(got[1]["e"])
         first = len(a._out)
         larger = ("ok", rng.standard_normal((3, *big.shape)))
         # the region grows: a new one, its descriptor sent with the message

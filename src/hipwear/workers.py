@@ -126,14 +126,11 @@ class _Link:
             if self._in is not None:
                 self._in.close()
             self._in = region
-        data = np.empty(end, np.uint8)
-        view = memoryview(self._in)
-        try:
-            data[:] = np.frombuffer(view, np.uint8, count=end)
-        finally:
-            view.release()
-        mem = memoryview(data)
-        return pickle.loads(head, buffers=[mem[at:at + n] for at, n in places])
+        # each buffer copied into memory of its own, so that an array kept from a message
+        # (one stored preconditioner of many, say) does not keep the others alive
+        bufs = [np.frombuffer(self._in, np.uint8, count=n, offset=at).copy()
+                for at, n in places]
+        return pickle.loads(head, buffers=bufs)
 
     def close(self) -> None:
         for region in (self._out, self._in):
