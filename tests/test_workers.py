@@ -183,6 +183,24 @@ def test_a_large_message_goes_through_the_shared_region_bit_for_bit():
     assert len(os.listdir("/proc/self/fd")) == fds
 
 
+def test_without_a_region_every_message_goes_through_the_pipe(monkeypatch):
+    """Where no shared region can be made (memfd refused), the link says nothing and sends
+    through the pipe, the same bits."""
+    def refused(*args):
+        raise OSError(38, "Function not implemented")
+
+    monkeypatch.setattr(os, "memfd_create", refused, raising=False)
+    a, b = _links()
+    msg = ("ok", np.random.default_rng(5).standard_normal((20, 64, 64)))
+    try:
+        _same(_through(a, b, msg), msg)
+        assert a._out is None and not a._regions
+        _same(_through(a, b, msg), msg)
+    finally:
+        a.close()
+        b.close()
+
+
 class _Warm:
     def __init__(self, p, e, h):
         self.p, self.e, self.h = p, e, h

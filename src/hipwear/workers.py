@@ -67,16 +67,17 @@ class _Link:
     So a shared message must be one the other end answers before the next shared one is
     sent the same way: a task (answered by its result) and every answer (the owner reads it
     before it sends again). ``("restore", ...)``, which is not answered, goes through the
-    pipe (``shared=False``). Without ``os.memfd_create`` (not Linux) every message goes
-    through the pipe."""
+    pipe (``shared=False``). Without ``os.memfd_create`` (not Linux), or once making a region
+    has failed, this end sends every message through the pipe."""
 
     def __init__(self, conn):
         self.conn = conn
+        self._regions = hasattr(os, "memfd_create")  # whether this end sends through one
         self._out: mmap.mmap | None = None  # this end's region
         self._in: mmap.mmap | None = None   # the other end's, as last sent
 
     def send(self, msg, shared: bool = True) -> None:
-        if not shared or not hasattr(os, "memfd_create"):
+        if not shared or not self._regions:
             self.conn.send((0, msg))
             return
         bufs: list = []
@@ -92,13 +93,19 @@ class _Link:
         fd = None
         if self._out is None or len(self._out) < end:
             size = max(end + end // 4, mmap.PAGESIZE)
-            fd = os.memfd_create("hipwear-segment", os.MFD_CLOEXEC)
             try:
-                os.ftruncate(fd, size)
-                region = mmap.mmap(fd, size)
-            except BaseException:
-                os.close(fd)
-                raise
+                fd = os.memfd_create("hipwear-segment", os.MFD_CLOEXEC)
+                try:
+                    os.ftruncate(fd, size)
+                    region = mmap.mmap(fd, size)
+                except BaseException:
+                    os.close(fd)
+                    raise
+            except OSError:
+                # no region to be had (memfd refused, memory): the pipe, from now on
+                self._regions = False
+                self.conn.send((0, msg))
+                return
             if self._out is not None:
                 self._out.close()
             self._out = region
