@@ -230,7 +230,7 @@ class SegmentPool:
     def __init__(self, scenario, bounds, solver_settings=None):
         self.bounds = tuple(bounds)
         ctx = mp.get_context("spawn")
-        self._conns = []
+        self._links = []
         self._procs = []
         for _ in self.bounds[1:]:
             ours, theirs = ctx.Pipe()
@@ -238,7 +238,7 @@ class SegmentPool:
                                daemon=True, name="hipwear-segment")
             proc.start()
             theirs.close()
-            self._conns.append(_Link(ours))
+            self._links.append(_Link(ours))
             self._procs.append(proc)
         self._counts = [dict(deformations=0, factorizations=0, local_factorizations=0)
                         for _ in self._procs]
@@ -310,7 +310,7 @@ class SegmentPool:
         return {k: sum(c[k] for c in self._counts) for k in keys}
 
     def close(self) -> None:
-        for link in self._conns:
+        for link in self._links:
             try:
                 link.send(("stop",))
             except (OSError, ValueError):
@@ -319,20 +319,20 @@ class SegmentPool:
             proc.join(timeout=10)
             if proc.is_alive():
                 proc.terminate()
-        for link in self._conns:
+        for link in self._links:
             link.close()
-        self._conns, self._procs = [], []
+        self._links, self._procs = [], []
 
     # --- the pipes -------------------------------------------------------------------------
     def _send(self, s: int, msg, shared: bool = True) -> None:
         try:
-            self._conns[s - 1].send(msg, shared)
+            self._links[s - 1].send(msg, shared)
         except (OSError, ValueError) as exc:
             raise WorkerError(f"the process of cycle segment {s} is gone ({exc})") from exc
 
     def _recv(self, s: int):
         try:
-            return self._conns[s - 1].recv()
+            return self._links[s - 1].recv()
         except (EOFError, OSError, RuntimeError) as exc:  # (RuntimeError: a lost descriptor)
             proc = self._procs[s - 1]
             raise WorkerError(f"the process of cycle segment {s} ended (exit code "
