@@ -149,13 +149,13 @@ class SolverSettings:
     refresh_growth: float = 1.5
     refresh_min: int = 6
     # patched refreshes (session 34; an option, off: 0): an aged preconditioner (above) is
-    # not refactorised when few rows of its matrix changed. The rows of the new truncated matrix whose largest
-    # entry change exceeds ``patch_change`` × the row's largest entry, grown by
-    # ``patch_halo`` cells, are factorised on their own (the truncated matrix restricted to
-    # them, with the load rows' border) and correct the stored factorisation's solve on those
-    # rows (:class:`_Patched`), if they are at most ``patch_fraction`` of the mesh; otherwise,
-    # and where the aged one is itself a patch, the whole matrix is refactorised as before.
-    # 0 turns this off. Why: what a carried factorisation loses sits on some of its rows (the
+    # not refactorised when few rows of its matrix changed. The rows of the new truncated
+    # matrix whose largest entry change exceeds ``patch_change`` × the row's largest entry,
+    # grown by ``patch_halo`` cells, are factorised on their own (the truncated matrix
+    # restricted to them, with the load rows' border) and correct the stored factorisation's
+    # solve on those rows (:class:`_Patched`), if they are at most ``patch_fraction`` of the
+    # mesh; otherwise, and where the aged one is itself a patch, the whole matrix is
+    # refactorised as before. 0 turns this off. Why: what a carried factorisation loses sits on some of its rows (the
     # contact and the cavitation front move), and a whole-mesh factorisation is mostly the
     # unchanged thick film (session 33). Measured on the GMRES solves of a later 256² update
     # (NOTES.md, session 34): a patch of 2–9 k rows costs 35–120 ms (30 of them assembling
