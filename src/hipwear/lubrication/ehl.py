@@ -148,23 +148,23 @@ class SolverSettings:
     # against 1 183 deformations; NOTES.md, session 9). 0 turns this off
     refresh_growth: float = 1.5
     refresh_min: int = 6
-    # patched refreshes (session 34; an option, off: 0): an aged preconditioner (above) is
-    # not refactorised when few rows of its matrix changed. The rows of the new truncated
-    # matrix whose largest entry change exceeds ``patch_change`` × the row's largest entry,
-    # grown by ``patch_halo`` cells, are factorised on their own (the truncated matrix
-    # restricted to them, with the load rows' border) and correct the stored factorisation's
-    # solve on those rows (:class:`_Patched`), if they are at most ``patch_fraction`` of the
-    # mesh; otherwise, and where the aged one is itself a patch, the whole matrix is
-    # refactorised as before. 0 turns this off. Why: what a carried factorisation loses sits on some of its rows (the
-    # contact and the cavitation front move), and a whole-mesh factorisation is mostly the
-    # unchanged thick film (session 33). Measured on the GMRES solves of a later 256² update
-    # (NOTES.md, session 34): a patch of 2–9 k rows costs 35–120 ms (30 of them assembling
-    # the new matrix) against 0.12–0.43 s for a factorisation, and GMRES needs what it needs
-    # with the fresh factorisation, ±1 iteration; with 0.02 and a halo of 2 it often needed
-    # twice that. Not the default: with 0.25 the whole 256² run made 1 557 factorisations and
-    # 1 490 patches against 2 977 factorisations, for the same deformations (363 324 against
-    # 364 653), yet took 45.4 min, 1.36e6 WU against 37.5 min, 1.30e6 (session 32), on an
-    # hour whose work unit moved 1.4–5.4 ms: no gain measurable on this host
+    # patched refreshes (session 34; an option, off: 0): an aged preconditioner (above) is not
+    # refactorised when few rows of its matrix changed. The rows of the new truncated matrix whose
+    # largest entry change exceeds ``patch_change`` × the row's largest entry, grown by
+    # ``patch_halo`` cells, are factorised on their own (the truncated matrix restricted to them,
+    # with the load rows' border) and correct the stored factorisation's solve on those rows
+    # (:class:`_Patched`), if they are at most ``patch_fraction`` of the mesh; otherwise, and
+    # where the aged one is itself a patch, the whole matrix is refactorised as before. 0 turns
+    # this off. Why: what a carried factorisation loses sits on some of its rows (the contact and
+    # the cavitation front move), and a whole-mesh factorisation is mostly the unchanged thick
+    # film (session 33). Measured on 59 stale GMRES solves of a later 256² update (NOTES.md,
+    # session 34): patches of 1.2–11.8 k rows cost 30–122 ms (≈ 30 of them assembling the new
+    # matrix) against 0.10–0.43 s for a factorisation, and GMRES needs 317 iterations with them
+    # against 275 with fresh factorisations (805 with the stale ones; 464 with 0.02 and a halo of
+    # 2). Not the default: with 0.25 the whole 256² run made 1 557 factorisations and 1 490
+    # patches against 2 977 factorisations, for the same deformations (363 324 against 364 653),
+    # yet took 45.4 min, 1.36e6 WU against 37.5 min, 1.30e6 (session 32), on an hour whose work
+    # unit moved 1.4–5.4 ms: no gain measurable on this host
     patch_fraction: float = 0.0
     patch_change: float = 0.005
     patch_halo: int = 4
