@@ -158,9 +158,10 @@ def test_a_resumed_update_with_local_newton_steps_equals_the_live_one(tmp_path):
 def test_a_resumed_update_with_patched_preconditioners_equals_the_live_one(tmp_path):
     # patched refreshes (SolverSettings.patch_fraction; ehl._Patched) carried in the state:
     # the checkpoint keeps each patched slot's base matrix and patch, and a resumed update,
-    # which rebuilds both, equals the live one bit for bit. Patches are an option (off by
-    # default), and at 40² the patch halo covers much of the mesh, so every fraction is
-    # allowed here (the segments' processes take the solver's settings)
+    # which rebuilds both, equals the live one bit for bit, with the cycle's segments in
+    # processes of their own (which take the solver's settings and send their patched slots
+    # back). Patches are an option (off by default), and at 40² the patch halo covers much of
+    # the mesh, so every fraction is allowed here
     import dataclasses
 
     from hipwear.config import override_scenario, preset
@@ -171,7 +172,7 @@ def test_a_resumed_update_with_patched_preconditioners_equals_the_live_one(tmp_p
     h = scenario_hash(sc)
 
     def patched():
-        sim = Simulation(build_model(sc))
+        sim = Simulation(build_model(sc), processes=True)
         solver = sim.model.solver
         solver.settings = dataclasses.replace(solver.settings, patch_fraction=1.0)
         return sim
