@@ -368,6 +368,35 @@ def test_local_newton_settings_are_checked_by_name():
             SolverSettings(**kw)
 
 
+def _refreshes_on_worn(model, cyc, field, values):
+    """The preconditioners made on the unworn surfaces, then used on surfaces worn by the
+    cycle's wear pattern scaled to 2 µm deep, once per value of the ``SolverSettings`` field
+    ``field`` (global solves only: no local Newton steps): by value, the factorisations and
+    patches of the first cycle on the worn surfaces, that cycle, and its re-run 1 nm away."""
+    import dataclasses
+
+    s = model.samples
+    solver = model.solver
+    original = dataclasses.replace(solver.settings, local_threshold=0.0)
+    kept_settings = solver.settings
+    worn, unworn, made_unworn = _worn_after_unworn(model, cyc, 2e-6)
+    out = {}
+    try:
+        for v in values:
+            solver.settings = dataclasses.replace(original, **{field: v})
+            solver.restore({})
+            solver._slots.update(made_unworn)
+            f0, p0 = solver.factorizations, solver.patches
+            first = run_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, unworn)
+            counts = (solver.factorizations - f0, solver.patches - p0)
+            again = run_cycle(solver, s.load, s.omega, s.dt, worn + 1e-9, model.cold, first)
+            out[v] = (*counts, first, again)
+    finally:
+        solver.settings = kept_settings
+        solver.reset()
+    return out
+
+
 def test_aged_preconditioners_are_refreshed_cost_not_solution(periodic):
     """SolverSettings.refresh_growth: factorisations made on the unworn surfaces, then used on
     surfaces worn by a cycle's wear pattern scaled to 2 µm deep (what a carried preconditioner
@@ -378,29 +407,8 @@ def test_aged_preconditioners_are_refreshed_cost_not_solution(periodic):
     The rule is checked on the global solve alone (no local Newton steps, which use fresh
     factorisations of their own; with them the films agree to 1.03e-4 here, one cell at 21 nm
     near the boundary film)."""
-    import dataclasses
-
-    model, cyc = periodic
-    s = model.samples
-    solver = model.solver
-    original = dataclasses.replace(solver.settings, local_threshold=0.0)
-    kept_settings = solver.settings
-    worn, unworn, made_unworn = _worn_after_unworn(model, cyc, 2e-6)
-    out = {}
-    try:
-        for growth in (0.0, 1.5):
-            solver.settings = dataclasses.replace(original, refresh_growth=growth)
-            solver.restore({})
-            solver._slots.update(made_unworn)
-            f0 = solver.factorizations
-            first = run_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, unworn)
-            refreshed = solver.factorizations - f0
-            again = run_cycle(solver, s.load, s.omega, s.dt, worn + 1e-9, model.cold, first)
-            out[growth] = (refreshed, again)
-    finally:
-        solver.settings = kept_settings
-        solver.reset()
-    (n_kept, kept), (n_refreshed, refreshed) = out[0.0], out[1.5]
+    out = _refreshes_on_worn(*periodic, "refresh_growth", (0.0, 1.5))
+    (n_kept, _, _, kept), (n_refreshed, _, _, refreshed) = out[0.0], out[1.5]
     assert n_refreshed > n_kept + 5
     assert refreshed.matvecs.sum() < 0.8 * kept.matvecs.sum()
     np.testing.assert_allclose(refreshed.h, kept.h, rtol=1e-4)
@@ -417,30 +425,8 @@ def test_patched_refreshes_change_cost_not_solution(periodic):
     no more Krylov products than with whole refactorisations (653 / 276 against 723 / 353
     measured; bounded at 10 % more) and the films agree to the solver's tolerance (1.3e-5
     measured; bounded at 1e-4 as above)."""
-    import dataclasses
-
-    model, cyc = periodic
-    s = model.samples
-    solver = model.solver
-    original = dataclasses.replace(solver.settings, local_threshold=0.0)
-    kept_settings = solver.settings
-    worn, unworn, made_unworn = _worn_after_unworn(model, cyc, 2e-6)
-    out = {}
-    try:
-        for fraction in (0.0, 1.0):
-            solver.settings = dataclasses.replace(original, patch_fraction=fraction)
-            solver.restore({})
-            solver._slots.update(made_unworn)
-            f0, p0 = solver.factorizations, solver.patches
-            first = run_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, unworn)
-            counts = (solver.factorizations - f0, solver.patches - p0)
-            again = run_cycle(solver, s.load, s.omega, s.dt, worn + 1e-9, model.cold, first)
-            out[fraction] = (counts, first, again)
-    finally:
-        solver.settings = kept_settings
-        solver.reset()
-    ((f_whole, p_whole), first_w, again_w), ((f_pat, p_pat), first_p, again_p) = \
-        out[0.0], out[1.0]
+    out = _refreshes_on_worn(*periodic, "patch_fraction", (0.0, 1.0))
+    (f_whole, p_whole, first_w, again_w), (f_pat, p_pat, first_p, again_p) = out[0.0], out[1.0]
     assert p_whole == 0 and f_whole > 5
     assert p_pat > f_pat and p_pat + f_pat >= 0.8 * f_whole
     assert first_p.matvecs.sum() <= 1.1 * first_w.matvecs.sum()
