@@ -134,7 +134,6 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
         w0 = sim.worker_counts()
         c0, f0 = count[0] + w0["deformations"], model.solver.factorizations + w0["factorizations"]
         l0 = model.solver.local_factorizations + w0["local_factorizations"]
-        p0 = model.solver.patches + w0["patches"]
         st = sim.step(st)
         s_update = time.perf_counter() - t
         w1 = sim.worker_counts()
@@ -142,7 +141,6 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
                "factorizations": model.solver.factorizations + w1["factorizations"] - f0,
                "local_factorizations": model.solver.local_factorizations
                + w1["local_factorizations"] - l0,
-               "patches": model.solver.patches + w1["patches"] - p0,
                "piece": len(pieces) - 1, "work_unit_s": float(np.median(timer(10)))}
         done.append(row)
         if where is not None:
@@ -154,8 +152,7 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
         if progress:  # one line per update, so that a run cut short still leaves its figures
             print(f"{n}² update {len(done)}/{todo}: {row['s']:.1f} s, "
                   f"{row['deformations']} deformations, {row['factorizations']} "
-                  f"factorisations ({row['local_factorizations']} local, "
-                  f"{row['patches']} patches), "
+                  f"factorisations ({row['local_factorizations']} local), "
                   f"{st.records[-1].get('steps_solved')} steps"
                   + (f" (and {st.records[-1]['coarse_steps']} on the halved meshes)"
                      if st.records[-1].get("coarse_steps") else "")
@@ -166,7 +163,6 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
     deformations = [r["deformations"] for r in done]
     factorizations = [r["factorizations"] for r in done]
     local_factorizations = [r.get("local_factorizations", 0) for r in done]
-    patches = [r.get("patches", 0) for r in done]
     wu_after = time_work_unit(n, n, repeats=30)
     tail = times[-3:]
     measured = todo == sim.n_updates
@@ -186,7 +182,7 @@ def bench(n: int, updates: int, fresh: bool = False, solver: dict | None = None,
             "work_unit_after_s": wu_after,
             "solver": solver or {}, "build_s": t_build, "update_s": times,
             "deformations": deformations, "factorizations": factorizations,
-            "local_factorizations": local_factorizations, "patches": patches,
+            "local_factorizations": local_factorizations,
             "cycles_to_periodic": [r["cycles_to_periodic"] for r in st.records],
             "steps_solved": steps, "late_step_wu": step_wu,
             # the steps of the pre-cycles on the halved meshes (simulation.coarse_worn_cycle;
@@ -249,8 +245,7 @@ def main() -> None:
               f"({sum(r['coarse_steps'])} steps); deformations "
               f"{sum(dfm)} ({sum(dfm[-10:]) / len(dfm[-10:]):.0f} per update in the last "
               f"{len(dfm[-10:])}), factorisations {sum(fac)} (and "
-              f"{sum(r['local_factorizations'])} local, {sum(r.get('patches', [0]))} patches); "
-              f"a solved step of the last "
+              f"{sum(r['local_factorizations'])} local); a solved step of the last "
               f"three updates {r['late_step_wu']:.0f} WU; 2 Mc run "
               f"{r['run_s'] / 60:.1f} min = {r['run_wu']:.3g} WU by the work unit sampled after "
               f"every update (median {np.median(r['work_unit_samples_s']) * 1e3:.3f} ms, "

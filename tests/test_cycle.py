@@ -368,35 +368,6 @@ def test_local_newton_settings_are_checked_by_name():
             SolverSettings(**kw)
 
 
-def _refreshes_on_worn(model, cyc, field, values):
-    """The preconditioners made on the unworn surfaces, then used on surfaces worn by the
-    cycle's wear pattern scaled to 2 µm deep, once per value of the ``SolverSettings`` field
-    ``field`` (global solves only: no local Newton steps): by value, the factorisations and
-    patches of the first cycle on the worn surfaces, that cycle, and its re-run 1 nm away."""
-    import dataclasses
-
-    s = model.samples
-    solver = model.solver
-    original = dataclasses.replace(solver.settings, local_threshold=0.0)
-    kept_settings = solver.settings
-    worn, unworn, made_unworn = _worn_after_unworn(model, cyc, 2e-6)
-    out = {}
-    try:
-        for v in values:
-            solver.settings = dataclasses.replace(original, **{field: v})
-            solver.restore({})
-            solver._slots.update(made_unworn)
-            f0, p0 = solver.factorizations, solver.patches
-            first = run_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, unworn)
-            counts = (solver.factorizations - f0, solver.patches - p0)
-            again = run_cycle(solver, s.load, s.omega, s.dt, worn + 1e-9, model.cold, first)
-            out[v] = (*counts, first, again)
-    finally:
-        solver.settings = kept_settings
-        solver.reset()
-    return out
-
-
 def test_aged_preconditioners_are_refreshed_cost_not_solution(periodic):
     """SolverSettings.refresh_growth: factorisations made on the unworn surfaces, then used on
     surfaces worn by a cycle's wear pattern scaled to 2 µm deep (what a carried preconditioner
@@ -407,156 +378,33 @@ def test_aged_preconditioners_are_refreshed_cost_not_solution(periodic):
     The rule is checked on the global solve alone (no local Newton steps, which use fresh
     factorisations of their own; with them the films agree to 1.03e-4 here, one cell at 21 nm
     near the boundary film)."""
-    out = _refreshes_on_worn(*periodic, "refresh_growth", (0.0, 1.5))
-    (n_kept, _, _, kept), (n_refreshed, _, _, refreshed) = out[0.0], out[1.5]
+    import dataclasses
+
+    model, cyc = periodic
+    s = model.samples
+    solver = model.solver
+    original = dataclasses.replace(solver.settings, local_threshold=0.0)
+    kept_settings = solver.settings
+    worn, unworn, made_unworn = _worn_after_unworn(model, cyc, 2e-6)
+    out = {}
+    try:
+        for growth in (0.0, 1.5):
+            solver.settings = dataclasses.replace(original, refresh_growth=growth)
+            solver.restore({})
+            solver._slots.update(made_unworn)
+            f0 = solver.factorizations
+            first = run_cycle(solver, s.load, s.omega, s.dt, worn, model.cold, unworn)
+            refreshed = solver.factorizations - f0
+            again = run_cycle(solver, s.load, s.omega, s.dt, worn + 1e-9, model.cold, first)
+            out[growth] = (refreshed, again)
+    finally:
+        solver.settings = kept_settings
+        solver.reset()
+    (n_kept, kept), (n_refreshed, refreshed) = out[0.0], out[1.5]
     assert n_refreshed > n_kept + 5
     assert refreshed.matvecs.sum() < 0.8 * kept.matvecs.sum()
     np.testing.assert_allclose(refreshed.h, kept.h, rtol=1e-4)
     np.testing.assert_allclose(refreshed.h_min, kept.h_min, rtol=1e-4)
-
-
-def test_patched_refreshes_change_cost_not_solution(periodic):
-    """SolverSettings.patch_fraction: the aged preconditioners of the test above refreshed by
-    patches on the rows that changed (ehl._Patched) instead of whole refactorisations. At 24²
-    the 2 µm wear pattern and the patch halo reach most of the mesh, so a fraction of a
-    quarter of it patches none here; with every fraction allowed (1.0), 18 of 29
-    refreshes are patches against 21 whole refactorisations (an aged patch is refactorised
-    whole, and a patch ages against its base's first solve), the cycle and its re-run need
-    no more Krylov products than with whole refactorisations (653 / 276 against 723 / 353
-    measured; bounded at 10 % more) and the films agree to the solver's tolerance (1.3e-5
-    measured; bounded at 1e-4 as above)."""
-    out = _refreshes_on_worn(*periodic, "patch_fraction", (0.0, 1.0))
-    (f_whole, p_whole, first_w, again_w), (f_pat, p_pat, first_p, again_p) = out[0.0], out[1.0]
-    assert p_whole == 0 and f_whole > 5
-    assert p_pat > f_pat and p_pat + f_pat >= 0.8 * f_whole
-    assert first_p.matvecs.sum() <= 1.1 * first_w.matvecs.sum()
-    assert again_p.matvecs.sum() <= 1.1 * again_w.matvecs.sum()
-    np.testing.assert_allclose(again_p.h, again_w.h, rtol=1e-4)
-    np.testing.assert_allclose(again_p.h_min, again_w.h_min, rtol=1e-4)
-
-
-def _bordered(n, seed, base=None, rows=None):
-    """A sparse, diagonally dominant n×n matrix with the pattern of a 5-point stencil on a
-    line of cells and random off-diagonal entries, its e columns (n, 3) and load rows (3, n)
-    (``base``: that triple changed on the row indices ``rows`` only)."""
-    rng = np.random.default_rng(seed)
-    import scipy.sparse as sp
-
-    if base is None:
-        off = [rng.uniform(-1, 0, n - k) for k in (1, 1, 5, 5)]
-        m = sp.diags([6 + rng.uniform(0, 1, n), *off], [0, 1, -1, 5, -5], format="csr")
-        return m, rng.normal(size=(n, 3)), rng.normal(size=(3, n))
-    m, e, g = base
-    m = m.tolil()
-    e = e.copy()
-    for i in rows:
-        cols = m.rows[i]
-        m.data[i] = list(np.asarray(m.data[i]) * rng.uniform(0.5, 1.5, len(cols)))
-        e[i] *= rng.uniform(0.5, 1.5, 3)
-    return m.tocsr(), e, g
-
-
-def test_a_patch_on_every_row_is_the_new_matrix_and_one_on_unchanged_rows_does_nothing():
-    """ehl._Patched, the multiplicative correction z = M̃₀⁻¹r + Pᵀ M̃_c⁻¹ P (r − M̃ z): on all
-    rows it is the new bordered matrix's own solve (the correction solves what the base
-    left exactly), on rows the new matrix has unchanged it leaves the base's solve (the
-    residual there is rounding); both to rounding (1e-10 relative)."""
-    from hipwear.lubrication.ehl import _Patched, _Preconditioner
-
-    n = 60
-    old = _bordered(n, 1)
-    new = _bordered(n, 2, base=old, rows=range(10, 30))
-    base = _Preconditioner(*old)
-    r = np.random.default_rng(3).normal(size=n + 3)
-    every = np.arange(n)
-    whole = _Patched(base, every, new[0][every], new[1], new[2])
-    exact = _Preconditioner(*new).solve(r)
-    np.testing.assert_allclose(whole.solve(r), exact, rtol=1e-10, atol=1e-10 * abs(exact).max())
-    same = np.arange(40, 55)
-    idle = _Patched(base, same, old[0][same], old[1][same], old[2][:, same])
-    plain = base.solve(r)
-    np.testing.assert_allclose(idle.solve(r), plain, rtol=1e-10, atol=1e-10 * abs(plain).max())
-    # (what a patch on some of the changed rows gains is measured where it matters, on the
-    # solver's own systems: test_patched_refreshes_change_cost_not_solution)
-
-
-def test_changed_rows_kernel_is_its_plain_definition():
-    """kernels.changed_rows against ehl._changed_rows_plain (scipy's difference and row
-    maxima) on random matrices of different patterns, unsorted columns included, and on a
-    hand-worked row: [1, 2] against [1, 1.9] changed by 0.1, more than 0.02 × 2, less than
-    0.1 × 2."""
-    import scipy.sparse as sp
-
-    from hipwear.lubrication import kernels
-    from hipwear.lubrication.ehl import _changed_rows_plain
-
-    rng = np.random.default_rng(7)
-    for k in range(4):
-        a = sp.random(50, 50, density=0.1, random_state=rng, format="csr")
-        b = a.copy()
-        b.data = b.data * rng.choice([1.0, 1.0, 1.01, 1.5], b.nnz)
-        b = (b + sp.random(50, 50, density=0.02, random_state=rng, format="csr")).tocsr()
-        if k % 2:  # columns not sorted
-            b = sp.csr_matrix(b.T.tocsc().T)
-            b.indices = b.indices.copy()
-            for i in range(50):
-                lo, hi = b.indptr[i], b.indptr[i + 1]
-                b.indices[lo:hi] = b.indices[lo:hi][::-1]
-                b.data[lo:hi] = b.data[lo:hi][::-1]
-        for rel in (0.005, 0.02, 0.3):
-            got = kernels.changed_rows(a.indptr, a.indices, a.data, b.indptr, b.indices,
-                                       b.data, rel)
-            np.testing.assert_array_equal(got, _changed_rows_plain(a, b, rel))
-        assert 0 < got.sum() < 50 or rel == 0.3
-    a = sp.csr_matrix(np.array([[1.0, 2.0], [0.0, 1.0]]))
-    b = sp.csr_matrix(np.array([[1.0, 1.9], [0.0, 1.0]]))
-    args = (a.indptr, a.indices, a.data, b.indptr, b.indices, b.data)
-    assert list(kernels.changed_rows(*args, 0.02)) == [True, False]
-    assert list(kernels.changed_rows(*args, 0.1)) == [False, False]
-
-
-def test_a_patched_preconditioner_is_stored_and_restored_exactly(periodic):
-    """EHLSolver.stored_preconditioners keeps a patched slot's base matrix and its patch
-    (cells, rows, e columns); EHLSolver.restore rebuilds both, so the solve is the same bit
-    for bit (SuperLU is deterministic) and the patch is counted."""
-    from hipwear.lubrication.ehl import _Patched, _Preconditioner
-
-    model, _ = periodic
-    solver = model.solver
-    n = solver.n
-    old = _bordered(n, 11)
-    old = (old[0], old[1], solver.area_n)
-    new = _bordered(n, 12, base=old, rows=range(100, 160))
-    cells = np.arange(90, 170)
-    pc = _Patched(_Preconditioner(*old), cells, new[0][cells], new[1][cells],
-                  np.ascontiguousarray(solver.area_n[:, cells]))
-    pc.baseline = 2.5
-    try:
-        solver.reset()
-        solver._slots[3] = pc
-        stored = solver.stored_preconditioners()
-        assert set(stored[3]) >= {"patch_cells", "patch_data", "patch_e", "baseline"}
-        assert "g_rows" not in stored[3]
-        p0 = solver.patches
-        solver.restore({k: {f: np.array(v) for f, v in d.items()} for k, d in stored.items()})
-        again = solver._slots[3]
-        assert isinstance(again, _Patched) and solver.patches == p0 + 1
-        assert again.baseline == 2.5
-        r = np.random.default_rng(5).normal(size=n + 3)
-        np.testing.assert_array_equal(again.solve(r), pc.solve(r))
-    finally:
-        solver.reset()
-
-
-def test_patch_settings_are_checked_by_name():
-    from hipwear.lubrication.ehl import SolverSettings
-
-    with pytest.raises(ValueError, match=r"patch_fraction = 1.5; must be in \[0, 1\]"):
-        SolverSettings(patch_fraction=1.5)
-    with pytest.raises(ValueError, match="patch_change = 0.0; must be a finite number > 0"):
-        SolverSettings(patch_change=0.0)
-    with pytest.raises(ValueError, match="patch_halo = -1; must be an integer ≥ 0"):
-        SolverSettings(patch_halo=-1)
 
 
 def test_the_aging_rule_compares_iterations_per_decade_with_the_first_solve():

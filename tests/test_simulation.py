@@ -155,43 +155,6 @@ def test_a_resumed_update_with_local_newton_steps_equals_the_live_one(tmp_path):
         assert np.array_equal(getattr(resumed, name), getattr(live, name)), name
 
 
-def test_a_resumed_update_with_patched_preconditioners_equals_the_live_one(tmp_path):
-    # patched refreshes (SolverSettings.patch_fraction; ehl._Patched) carried in the state:
-    # the checkpoint keeps each patched slot's base matrix and patch, and a resumed update,
-    # which rebuilds both, equals the live one bit for bit, with the cycle's segments in
-    # processes of their own (which take the solver's settings and send their patched slots
-    # back). Patches are an option (off by default), and at 40² the patch halo covers much of
-    # the mesh, so every fraction is allowed here
-    import dataclasses
-
-    from hipwear.config import override_scenario, preset
-
-    sc = override_scenario(preset("paper"), {
-        "numerics.n_theta": 40, "numerics.n_phi": 40, "numerics.steps_per_cycle": 16,
-        "numerics.cycles_per_update": 250_000, "numerics.total_cycles": 1_000_000})
-    h = scenario_hash(sc)
-
-    def patched():
-        sim = Simulation(build_model(sc), processes=True)
-        solver = sim.model.solver
-        solver.settings = dataclasses.replace(solver.settings, patch_fraction=1.0)
-        return sim
-
-    sim = patched()
-    s1 = sim.step(sim.step(sim.initial_state()))
-    assert any("patch_cells" in d for d in s1.preconditioners.values())
-    back = load_checkpoint(save_checkpoint(s1, tmp_path / "checkpoint.npz", h), h)
-    assert sum("patch_cells" in d for d in back.preconditioners.values()) == \
-        sum("patch_cells" in d for d in s1.preconditioners.values())
-    live = sim.step(s1)
-    sim.close()
-    again = patched()
-    resumed = again.step(back)
-    again.close()
-    for name in ("w_cup", "w_head", "warm_h"):
-        assert np.array_equal(getattr(resumed, name), getattr(live, name)), name
-
-
 def test_coarse_to_fine_start_of_the_first_update_agrees_with_the_cold_start(monkeypatch):
     from hipwear.simulation import coarse_start_cycle
 

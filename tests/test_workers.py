@@ -45,7 +45,7 @@ def test_processes_give_the_one_process_answer_bit_for_bit():
     _, a, counts = _steps(True)
     sim_b, b, none = _steps(False)
     assert counts["deformations"] > 0 and counts["factorizations"] > 0
-    assert none == dict(deformations=0, factorizations=0, local_factorizations=0, patches=0)
+    assert none == dict(deformations=0, factorizations=0, local_factorizations=0)
     assert np.array_equal(a.w_cup, b.w_cup) and np.array_equal(a.w_head, b.w_head)
     assert np.array_equal(a.warm_h, b.warm_h) and np.array_equal(a.warm_p, b.warm_p)
     assert [r["steps_solved"] for r in a.records] == [r["steps_solved"] for r in b.records]

@@ -19,18 +19,17 @@ on ``k_w × cycles`` only (for the lubricated law): the state records both.
 Preconditioners across updates: the solver keeps one factorised preconditioner per instant of
 the cycle (``SolverSettings.step_preconditioners``) and refreshes one where GMRES needs more
 than ``refresh_after`` iterations with it, or more than ``refresh_growth`` × the iterations per
-decade of its first solve (it has aged: the surfaces moved on since it was made; session 9),
-or, as an option, by a patch on the rows that changed where they are few
-(``SolverSettings.patch_fraction``; session 34). They are carried from one update to the next
+decade of its first solve (it has aged: the surfaces moved on since it was made; session 9).
+They are carried from one update to the next
 (the surfaces move by one update's wear, nanometres): measured on the paper's numerics at 128²,
 a later update took 11.8 s with them against 23.3 s with 107 fresh factorisations, with fewer
 deformation evaluations (1 662 against 1 757; NOTES.md, session 8). The matrices they were
-factorised from (a patched one's with its patch) are part of the state
-(``SimulationState.preconditioners``) and of the checkpoint, so ``step`` is a function of its
-state alone: given a state this process did not just produce (a resumed run, a benchmark
-repeating an update), it refactorises them first (SuperLU is deterministic), and a run resumed
-from a checkpoint repeats the uninterrupted run exactly. ``Simulation(model,
-keep_preconditioners=False)`` factorises afresh at every update (the behaviour up to session 7).
+factorised from are part of the state (``SimulationState.preconditioners``) and of the
+checkpoint, so ``step`` is a function of its state alone: given a state this process did not
+just produce (a resumed run, a benchmark repeating an update), it refactorises them first
+(SuperLU is deterministic), and a run resumed from a checkpoint repeats the uninterrupted run
+exactly. ``Simulation(model, keep_preconditioners=False)`` factorises afresh at every update
+(the behaviour up to session 7).
 """
 
 from __future__ import annotations
@@ -523,7 +522,7 @@ class Simulation:
         """Deformation evaluations and factorisations in the segments' processes so far
         (instrumentation for the benchmarks; zeros without processes)."""
         if self._pool is None:
-            return dict(deformations=0, factorizations=0, local_factorizations=0, patches=0)
+            return dict(deformations=0, factorizations=0, local_factorizations=0)
         return self._pool.counts()
 
     def close(self) -> None:

@@ -174,8 +174,7 @@ def _serve(conn, scenario, solver_settings=None) -> None:
 
     def counts():
         return dict(deformations=count[0], factorizations=solver.factorizations,
-                    local_factorizations=solver.local_factorizations,
-                    patches=solver.patches)
+                    local_factorizations=solver.local_factorizations)
 
     while True:
         try:
@@ -241,8 +240,8 @@ class SegmentPool:
             theirs.close()
             self._links.append(_Link(ours))
             self._procs.append(proc)
-        self._counts = [dict(deformations=0, factorizations=0, local_factorizations=0,
-                             patches=0) for _ in self._procs]
+        self._counts = [dict(deformations=0, factorizations=0, local_factorizations=0)
+                        for _ in self._procs]
 
     # --- the owner's side ------------------------------------------------------------------
     def segment_of(self, k0: int) -> int:
@@ -307,7 +306,7 @@ class SegmentPool:
 
     def counts(self) -> dict:
         """Deformation evaluations and factorisations of all the processes so far."""
-        keys = ("deformations", "factorizations", "local_factorizations", "patches")
+        keys = ("deformations", "factorizations", "local_factorizations")
         return {k: sum(c[k] for c in self._counts) for k in keys}
 
     def close(self) -> None:

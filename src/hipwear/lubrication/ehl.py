@@ -30,12 +30,6 @@ Newton system is solved on those cells only, with the e unknowns and load rows a
 pressure elsewhere held, and preconditioned by the same truncated matrix restricted to those
 cells and factorised afresh, so that it has the iterate's own active set, which a stored
 factorisation loses. The convergence test stays on the whole mesh.
-
-Patched refreshes (``SolverSettings.patch_fraction``, an option, off): a stored factorisation
-that has aged is not refactorised where few rows of its matrix changed; the changed rows
-(grown by a halo) are factorised on their own and correct its solve there
-(:class:`_Patched`), at a fraction of a whole-mesh factorisation, most of which is the
-unchanged thick film.
 """
 
 from __future__ import annotations
@@ -148,26 +142,6 @@ class SolverSettings:
     # against 1 183 deformations; NOTES.md, session 9). 0 turns this off
     refresh_growth: float = 1.5
     refresh_min: int = 6
-    # patched refreshes (session 34; an option, off: 0): an aged preconditioner (above) is not
-    # refactorised when few rows of its matrix changed. The rows of the new truncated matrix whose
-    # largest entry change exceeds ``patch_change`` × the row's largest entry, grown by
-    # ``patch_halo`` cells, are factorised on their own (the truncated matrix restricted to them,
-    # with the load rows' border) and correct the stored factorisation's solve on those rows
-    # (:class:`_Patched`), if they are at most ``patch_fraction`` of the mesh; otherwise, and
-    # where the aged one is itself a patch, the whole matrix is refactorised as before. 0 turns
-    # this off. Why: what a carried factorisation loses sits on some of its rows (the contact and
-    # the cavitation front move), and a whole-mesh factorisation is mostly the unchanged thick
-    # film (session 33). Measured on 59 stale GMRES solves of a later 256² update (NOTES.md,
-    # session 34): patches of 1.2–11.8 k rows cost 30–122 ms (≈ 30 of them assembling the new
-    # matrix) against 0.10–0.43 s for a factorisation, and GMRES needs 317 iterations with them
-    # against 275 with fresh factorisations (805 with the stale ones; 464 with 0.02 and a halo of
-    # 2). Not the default: with 0.25 the whole 256² run made 1 557 factorisations and 1 490
-    # patches against 2 977 factorisations, for the same deformations (363 324 against 364 653),
-    # yet took 45.4 min, 1.36e6 WU against 37.5 min, 1.30e6 (session 32), on an hour whose work
-    # unit moved 1.4–5.4 ms: no gain measurable on this host
-    patch_fraction: float = 0.0
-    patch_change: float = 0.005
-    patch_halo: int = 4
     # keep one factorised preconditioner per step of the gait cycle (``slot``): step k of the
     # next cycle starts from the factorisation made at step k of this one (the same instant,
     # surfaces nanometres apart) instead of the last one made, at another load and active set.
@@ -229,19 +203,12 @@ class SolverSettings:
         if self.local_factorization not in ("ilu0", "lu"):
             raise ValueError(f"solver: local_factorization = {self.local_factorization!r}; "
                              f"allowed: 'ilu0', 'lu'")
-        if not (0 <= self.patch_fraction <= 1):
-            raise ValueError(f"solver: patch_fraction = {self.patch_fraction!r}; must be in "
-                             f"[0, 1] (0: no patched refreshes)")
-        if not (self.patch_change > 0 and math.isfinite(self.patch_change)):
-            raise ValueError(f"solver: patch_change = {self.patch_change!r}; must be a finite "
-                             f"number > 0 (relative change of a matrix row)")
         if not (0 < self.local_max_fraction <= 1):
             raise ValueError(f"solver: local_max_fraction = {self.local_max_fraction!r}; must "
                              f"be in (0, 1]")
         # the integer settings: (name, least value, what it counts)
         for name, least, unit in (
                 ("refresh_min", 1, "GMRES iterations"), ("local_halo", 0, "cells"),
-                ("patch_halo", 0, "cells"),
                 ("local_truncation", 0, "cells; 0: truncation"),
                 ("local_from", 1, "Newton iterations"),
                 ("local_stalls", 1, "local steps that did not halve the residual"),
@@ -466,62 +433,6 @@ class _Preconditioner:
         return np.concatenate([x, y])
 
 
-class _Patched:
-    """A stored preconditioner ``base`` corrected on the rows ``cells`` of a newer matrix
-    (``SolverSettings.patch_fraction``, session 34).
-
-    With M̃ the bordered matrix [[M, E], [G, 0]] (M the truncated matrix, E its e columns, G
-    the load rows), the base solves with an older M̃₀. The patch is one multiplicative
-    Schwarz correction on ``cells``: ``z = M̃₀⁻¹ r``, then ``z += Pᵀ M̃_c⁻¹ P (r − M̃ z)``, P the
-    restriction to ``cells`` and the load rows, M̃_c the new bordered matrix restricted to them
-    (factorised by :class:`_Preconditioner`). ``rows`` are the rows ``cells`` of the new M
-    with all their columns (CSR), ``e_c`` their e columns: the residual on ``cells`` needs no
-    more of the new matrix. With ``cells`` the whole mesh it is the new matrix's own solve
-    (``tests/test_cycle.py``). Stored and restored with its base
-    (:meth:`EHLSolver.stored_preconditioners`), so a resumed run rebuilds it exactly."""
-
-    right = None  # the truncated preconditioner only
-
-    def __init__(self, base: _Preconditioner, cells: np.ndarray, rows: sp.csr_matrix,
-                 e_c: np.ndarray, g_loc: np.ndarray):
-        self.base = base
-        self.serial = next(_SERIAL)
-        self.n = base.n
-        self.baseline: float | None = None
-        self.cells = cells
-        self.rows = rows
-        self.e_c = e_c
-        m_loc = rows[:, cells]
-        m_loc.sort_indices()
-        self.local = _Preconditioner(m_loc, e_c, g_loc)
-
-    # what :meth:`EHLSolver.stored_preconditioners` stores of the base
-    m_pp = property(lambda self: self.base.m_pp)
-    e_cols = property(lambda self: self.base.e_cols)
-    g_rows = property(lambda self: self.base.g_rows)
-
-    def solve(self, r: np.ndarray) -> np.ndarray:
-        n = self.n
-        k = len(self.cells)
-        z = self.base.solve(r)
-        res = np.empty(k + 3)
-        res[:k] = r[self.cells] - self.rows @ z[:n] - self.e_c @ z[n:]
-        res[k:] = r[n:] - self.base.g_rows @ z[:n]
-        w = self.local.solve(res)
-        z[self.cells] += w[:k]
-        z[n:] += w[k:]
-        return z
-
-
-def _changed_rows_plain(m_new: sp.csr_matrix, m_old: sp.csr_matrix, rel: float) -> np.ndarray:
-    """The rows of ``m_new`` whose largest entry change from ``m_old`` exceeds ``rel`` × the
-    row's largest entry in ``m_new`` (the definition of :func:`.kernels.changed_rows`)."""
-    d = abs(m_new - m_old)
-    change = np.asarray(d.max(axis=1).todense()).ravel()
-    size = np.asarray(abs(m_new).max(axis=1).todense()).ravel()
-    return change > rel * size
-
-
 class EHLSolver:
     """The coupled step solver for one mesh, elastic model and fluid (built once)."""
 
@@ -559,7 +470,6 @@ class EHLSolver:
         self._dist = None
         self.factorizations = 0
         self.local_factorizations = 0
-        self.patches = 0  # patched refreshes (_Patched)
 
     def reset(self) -> None:
         """Forget the stored preconditioner (the next solve factorises afresh): makes a cycle's
@@ -610,10 +520,6 @@ class EHLSolver:
                          right_indptr=pc.right.indptr)
             if pc.baseline is not None:
                 d["baseline"] = np.array(pc.baseline)
-            if isinstance(pc, _Patched):
-                d.update(patch_cells=pc.cells, patch_data=pc.rows.data,
-                         patch_indices=pc.rows.indices, patch_indptr=pc.rows.indptr,
-                         patch_e=pc.e_c)
             out[int(slot)] = d
         return out
 
@@ -632,13 +538,6 @@ class EHLSolver:
             g_rows = d.get("g_rows", self.area_n)
             self.factorizations += 1
             pc = _Preconditioner(m_pp, np.asarray(d["e_cols"]), g_rows, right=right)
-            if "patch_cells" in d:
-                cells = np.asarray(d["patch_cells"])
-                rows = sp.csr_matrix((d["patch_data"], d["patch_indices"], d["patch_indptr"]),
-                                     shape=(len(cells), n))
-                pc = _Patched(pc, cells, rows, np.asarray(d["patch_e"]),
-                              np.ascontiguousarray(self.area_n[:, cells]))
-                self.patches += 1
             if "baseline" in d:
                 pc.baseline = float(d["baseline"])
             self._slots[int(slot)] = pc
@@ -995,57 +894,14 @@ class EHLSolver:
         its = sol.iterations
         if (not sol.converged or sol.iterations > st.refresh_after
                 or self._aged(precond, sol.iterations, rtol)):
-            # the stored factorisation no longer fits: refresh it now, patched where few rows
-            # changed (and retry if failing; a patch that fails too is refactorised whole)
-            precond = self._refreshed(precond, jac, bk, s_l, s_h, rey, cav, con)
+            # the stored factorisation no longer fits: refresh it now (and retry if failing)
+            precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
             self._precond = precond
             if not sol.converged:
                 sol = krylov.gmres(matvec, rhs, precond.solve, rtol=rtol, restart=60,
                                    maxiter=st.gmres_maxiter)
                 its += sol.iterations
-                if not sol.converged and isinstance(precond, _Patched):
-                    precond = self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
-                    self._precond = precond
-                    sol = krylov.gmres(matvec, rhs, precond.solve, rtol=rtol, restart=60,
-                                       maxiter=st.gmres_maxiter)
-                    its += sol.iterations
         return sol.x, its
-
-    def _refreshed(self, old, jac, bk, s_l, s_h, rey, cav, con):
-        """The preconditioner that replaces the aged ``old``: ``old`` patched on the rows that
-        changed (``SolverSettings.patch_fraction``, :class:`_Patched`) or, where too many
-        changed, ``old`` is itself a patch, or patches are off, a fresh factorisation of the
-        whole matrix."""
-        st = self.settings
-        if (st.patch_fraction <= 0 or st.preconditioner != "truncated"
-                or old.right is not None or isinstance(old, _Patched)):
-            # an aged patch is refactorised whole: its base has lost more than the rows that
-            # changed by patch_change (re-patching an ever older base costs more Krylov
-            # iterations than the factorisations it saves: NOTES.md, session 34)
-            return self._build_preconditioner(jac, bk, s_l, s_h, rey, cav, con)
-        base = old
-        m_pp, e_cols = self._truncated_matrix(jac, bk, s_l, s_h, rey, cav, con)
-        old_m = base.m_pp
-        changed = kernels.changed_rows(m_pp.indptr, m_pp.indices, m_pp.data, old_m.indptr,
-                                       old_m.indices, old_m.data, float(st.patch_change))
-        nt, nph = self.grid.shape
-        # np.flatnonzero(_dilate(changed, halo)), compiled
-        cells = kernels.halo_cells(changed.astype(np.float64), 0.5, nt, nph,
-                                   int(st.patch_halo))
-        if len(cells) == 0 or len(cells) > st.patch_fraction * self.n:
-            # nothing changed by so much (the loss is spread thin) or too much: refactorise
-            self.factorizations += 1
-            return _Preconditioner(m_pp, e_cols, self.area_n)
-        self.patches += 1
-        patched = _Patched(base, cells, m_pp[cells], np.ascontiguousarray(e_cols[cells]),
-                           np.ascontiguousarray(self.area_n[:, cells]))
-        # aged against the base's first solve, a fresh factorisation's iterations: a patch
-        # that does not bring them back is refactorised whole at its first solve, and one
-        # that does is kept only as long as it stays within refresh_growth of them (with a
-        # baseline of its own a weak patch sets a high one and is kept weak: later 256²
-        # updates +47 % GMRES iterations, NOTES.md)
-        patched.baseline = base.baseline
-        return patched
 
     def _local_cells(self, phi: np.ndarray, p_ref: float) -> np.ndarray | None:
         """The cells of a local Newton step: residual above ``local_threshold`` ×

@@ -21,10 +21,6 @@ its test reference:
   :meth:`.ehl.EHLSolver._truncated_matrix` restricted to the cells of a local Newton step,
   ``M[cells][:, cells]``, and its e columns there (:meth:`.ehl.EHLSolver._local_matrix_plain`).
 
-* :func:`changed_rows` — the rows of a new preconditioner matrix that changed from the
-  stored one's (:func:`.ehl._changed_rows_plain`, scipy's sparse difference and row maxima;
-  session 34).
-
 Two kernels replace no numpy code (numpy and scipy have no incomplete LU without fill):
 :func:`ilu0` and :func:`ilu0_solve`, the incomplete LU without fill of a local step's matrix
 and its triangular solves (session 23; their reference is the exact LU on patterns that
@@ -52,7 +48,7 @@ from ..rheology import cross_derivative_at_rest
 
 __all__ = ["residual", "jacobian_stencils", "reynolds_rows", "sliding_speed",
            "velocity_fluxes", "halo_cells", "film_terms_cross", "cross_film_terms",
-           "local_truncated_matrix", "changed_rows", "ilu0", "ilu0_solve"]
+           "local_truncated_matrix", "ilu0", "ilu0_solve"]
 
 
 @njit(cache=True)
@@ -602,32 +598,6 @@ def local_truncated_matrix(cells, nt, nph, box_di, box_dj, order, k_os, k_o, a_s
                     m += 1
         indptr[r + 1] = m
     return indptr, indices[:m].copy(), data[:m].copy(), e_loc
-
-
-@njit(cache=True)
-def changed_rows(indptr_a, indices_a, data_a, indptr_b, indices_b, data_b, rel):
-    """Whether each row of the square CSR matrix A changed from B by more than ``rel`` × its
-    largest entry: ``max_j |A_ij − B_ij| > rel · max_j |A_ij|`` (entries not stored are zero;
-    the columns need not be sorted). A scatter of each row into a work array, in one pass."""
-    n = indptr_a.size - 1
-    work = np.zeros(n)
-    out = np.zeros(n, np.bool_)
-    for i in range(n):
-        size = 0.0
-        for q in range(indptr_a[i], indptr_a[i + 1]):
-            work[indices_a[q]] += data_a[q]
-            size = max(size, abs(data_a[q]))
-        for q in range(indptr_b[i], indptr_b[i + 1]):
-            work[indices_b[q]] -= data_b[q]
-        change = 0.0
-        for q in range(indptr_a[i], indptr_a[i + 1]):
-            change = max(change, abs(work[indices_a[q]]))
-            work[indices_a[q]] = 0.0
-        for q in range(indptr_b[i], indptr_b[i + 1]):
-            change = max(change, abs(work[indices_b[q]]))
-            work[indices_b[q]] = 0.0
-        out[i] = change > rel * size
-    return out
 
 
 @njit(cache=True)
