@@ -1,4 +1,5 @@
-"""Where a wear update's time goes: a py-spy profile of a run, summed by solver category.
+"""Where a wear update's time goes: a py-spy profile of a run, summed by solver category
+(py-spy is not a dependency: `pip install py-spy`).
 
     py-spy record --subprocesses -r 100 -f raw -o PROF -- \
         python benchmarks/bench_run.py --sizes 256 --updates 12 --checkpoint DIR
