@@ -21,10 +21,18 @@ import collections
 _SETUP = {"Simulation.__init__", "EHLSolver.restore", "Simulation.prepare", "build_model",
           "load_checkpoint"}
 _LOCAL = "EHLSolver._local_solve"
+_STARTUP = "start-up and restore"
 
-# (category, test on the stack's function names, outermost first)
+
+
+def _startup(stack: str, names: list[str]) -> bool:
+    """A sample of the run's start, a checkpoint's restore or an import (in any process)."""
+    return ("(<frozen importlib" in stack or ";prepare (multiprocessing" in stack
+            or any(f in _SETUP for f in names))
+
+
+# (category, test on the stack's function names, outermost first), after _startup
 RULES = [
-    ("start-up and restore", lambda s: any(f in _SETUP for f in s)),
     ("checkpoint write", lambda s: any("save_checkpoint" in f or "_savez" in f for f in s)),
     ("deformations (DC-FFT)", lambda s: "DeformationOperator.__call__" in s),
     ("global factorisations", lambda s: "EHLSolver._build_preconditioner" in s
@@ -52,8 +60,9 @@ def categories(path: str) -> collections.Counter:
             if not stack:
                 continue
             names = [fr.split(" (")[0] for fr in stack.split(";")]
-            if "(<frozen importlib" in stack or ";prepare (multiprocessing" in stack:
-                names.append("build_model")  # imports, a process's start: start-up
+            if _startup(stack, names):
+                out[_STARTUP] += int(n)
+                continue
             for cat, test in RULES:
                 if test(names):
                     out[cat] += int(n)
@@ -68,7 +77,7 @@ def main() -> None:
     ap.add_argument("profile", help="py-spy record -f raw output")
     counts = categories(ap.parse_args().profile)
     total = sum(counts.values())
-    setup = counts.pop("start-up and restore", 0)
+    setup = counts.pop(_STARTUP, 0)
     updates = total - setup
     print(f"{total} samples: {setup} start-up and restore, {updates} in the updates")
     for cat, n in counts.most_common():
