@@ -12,7 +12,9 @@ round marches every segment from the start extrapolated from the two updates bef
 rounds re-run the segments whose start was off, each joining its last solution where it can.
 For every round this records the segments marched, the steps, the Newton iterations and the
 seconds of each (summed over its steps, in whichever process solved it), the wall time of the
-round, where each re-run joined, and the round's periodicity change. The segments' processes
+round, where each re-run joined, and the round's periodicity change; and, per update, what
+those seconds would come to scheduled as rounds (as a run does), as marches that do not wait
+for each other's rounds, and spread evenly (:func:`schedules`). The segments' processes
 are used as in a run (``--serial``: one process, the segments one after the other, and then
 each round also reports the calls and seconds of the global and local Newton solves, the
 global factorisations and the deformation evaluations).
@@ -101,6 +103,28 @@ def _instrumented(inner, rounds: list[dict], acc: dict | None):
     return run
 
 
+def schedules(rounds: list[dict]) -> dict:
+    """What an update's rounds would take on as many processes as segments under three
+    schedules, from the seconds each segment's march took in each round (its own process's
+    seconds, summed over its steps): ``rounds`` as now (every round waits for its slowest
+    segment), ``marches`` (each process follows one march round the cycle, the re-run of the
+    segment after its own next, without waiting for the others' rounds: the longest march)
+    and ``balanced`` (all the work spread evenly: the floor of any schedule). The marches
+    schedule is a bound, not a measurement: it leaves out what such a process would pay for
+    the steps of instants whose preconditioners another process holds."""
+    starts = [k0 for k0, _ in rounds[0]["segments"]]
+    S = len(starts)
+    march = [0.0] * S
+    total = 0.0
+    for i, r in enumerate(rounds):
+        for (k0, _), sec in zip(r["segments"], r["seconds"]):
+            # round i + 1 re-runs segment s from the end of segment s − 1: march (s − i) mod S
+            march[(starts.index(k0) - i) % S] += sec
+            total += sec
+    return {"rounds": sum(max(r["seconds"]) for r in rounds), "marches": max(march),
+            "balanced": total / S}
+
+
 def _decay(sim: Simulation, state, steps: int) -> list[dict]:
     """The start-film error decay of the update after ``state`` (module docstring)."""
     m = sim.model
@@ -158,7 +182,8 @@ def bench(n: int, update: int | None, state_file: str | None, updates: int, seri
                 out["updates"].append({"update": st.updates_done,
                                        "seconds": time.perf_counter() - t0,
                                        "steps_solved": rec["steps_solved"],
-                                       "cup_volume": rec["cup_volume"], "rounds": rounds})
+                                       "cup_volume": rec["cup_volume"], "rounds": rounds,
+                                       "schedules": schedules(rounds)})
         finally:
             simulation.run_segmented_cycle = original
         if decay_steps:
@@ -192,8 +217,11 @@ def main() -> None:
     print(f"{a.size}², from the state after update {x['from_update']}"
           f"{' (one process)' if a.serial else ''}")
     for u in x["updates"]:
+        sch = u["schedules"]
         print(f"update {u['update']}: {u['seconds']:.1f} s, {u['steps_solved']} steps, "
-              f"{len(u['rounds'])} rounds")
+              f"{len(u['rounds'])} rounds; segments' seconds scheduled as rounds "
+              f"{sch['rounds']:.2f} s, as marches {sch['marches']:.2f} s, balanced "
+              f"{sch['balanced']:.2f} s")
         for i, r in enumerate(u["rounds"], 1):
             segs = ", ".join(
                 f"[{k0},{k1}) {st} steps {nw} Newton {sec:.2f} s"
