@@ -107,8 +107,9 @@ def schedules(rounds: list[dict]) -> dict:
     """What an update's rounds would take on as many processes as segments under three
     schedules, from the seconds each segment's march took in each round (its own process's
     seconds, summed over its steps): ``rounds`` as now (every round waits for its slowest
-    segment), ``marches`` (each process follows one march round the cycle, the re-run of the
-    segment after its own next, without waiting for the others' rounds: the longest march)
+    segment), ``marches`` (each process follows one march round the cycle: its segment, then
+    the re-run of the next one from its own end, and so on, without waiting for the others'
+    rounds: the longest march)
     and ``balanced`` (all the work spread evenly: the floor of any schedule). The marches
     schedule is a bound, not a measurement: it leaves out what such a process would pay for
     the steps of instants whose preconditioners another process holds."""
