@@ -109,10 +109,10 @@ def schedules(rounds: list[dict]) -> dict:
     seconds, summed over its steps): ``rounds`` as now (every round waits for its slowest
     segment), ``marches`` (each process follows one march round the cycle: its segment, then
     the re-run of the next one from its own end, and so on, without waiting for the others'
-    rounds: the longest march)
-    and ``balanced`` (all the work spread evenly: the floor of any schedule). The marches
-    schedule is a bound, not a measurement: it leaves out what such a process would pay for
-    the steps of instants whose preconditioners another process holds."""
+    rounds: the longest march) and ``balanced`` (all the work spread evenly: the floor of any
+    schedule). The marches schedule is a bound, not a measurement: it leaves out what such a
+    process would pay for the steps of instants whose preconditioners another process
+    holds."""
     starts = [k0 for k0, _ in rounds[0]["segments"]]
     S = len(starts)
     march = [0.0] * S
