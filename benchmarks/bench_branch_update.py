@@ -103,6 +103,7 @@ def instrument(max_rows: int, records: list, update: list) -> None:
 
     def global_solve(self, matvec, rhs, rtol, jac, bk, s_l, s_h, rey, cav, con, reuse):
         pc, rec = self._precond, None
+        t_meas = time.perf_counter()
         if pc is not None and reuse and hasattr(pc, "cavitated"):
             full = hasattr(pc, "branch")
             rows = np.flatnonzero(_branch(rey, cav) != pc.branch if full
@@ -125,11 +126,17 @@ def instrument(max_rows: int, records: list, update: list) -> None:
             t0 = time.perf_counter()
             pc.solve(rhs)
             rec["solve_s"] = time.perf_counter() - t0
+        measured_s = time.perf_counter() - t_meas
         count = self.factorizations
+        t0 = time.perf_counter()
         x, its = solve0(self, matvec, rhs, rtol, jac, bk, s_l, s_h, rey, cav, con, reuse)
-        if rec is not None:
-            rec.update(its_stale=its, refreshed=self.factorizations > count)
-            records.append(rec)
+        solve_s = time.perf_counter() - t0
+        if rec is None:  # a solve with a new factorisation: timed, not measured
+            rec = dict(m=None, full=None, age=None, rtol=rtol, its_fresh=None)
+        rec.update(its_stale=its, refreshed=self.factorizations > count, run_solve_s=solve_s,
+                   factorizations=self.factorizations - count, measured_s=measured_s,
+                   update=update[0])
+        records.append(rec)
         return x, its
 
     ehl.EHLSolver._build_truncated = build
@@ -140,7 +147,7 @@ def instrument(max_rows: int, records: list, update: list) -> None:
 def summary(records: list) -> list[str]:
     out = []
     groups = [("restored from the checkpoint (cavitated rows only)",
-               [r for r in records if not r["full"]]),
+               [r for r in records if r["full"] is False]),
               ("built in an earlier update of this run",
                [r for r in records if r["full"] and r["age"] >= 1]),
               ("built earlier in the same update", [r for r in records if r["full"]
@@ -165,6 +172,16 @@ def summary(records: list) -> list[str]:
                 f"{1e3 * np.median(setup):.1f} ms ({1e3 * np.median(setup / mw):.2f} ms a row)"
                 f" against a fresh factorisation {1e3 * np.median([r['fresh_s'] for r in rr]):.1f}"
                 f" ms; one solve {1e3 * np.median([r['solve_s'] for r in rr]):.2f} ms")
+    timed = [r for r in records if "run_solve_s" in r]
+    if timed:
+        fact = [r for r in timed if r["factorizations"] == 0]
+        its = sum(r["its_stale"] for r in fact)
+        total = sum(r["run_solve_s"] for r in timed)
+        per_it = 1e3 * sum(r["run_solve_s"] for r in fact) / max(its, 1)
+        out.append(f"the run's own global solves: {len(timed)}, {total:.1f} s in all, "
+                   f"{sum(r['its_stale'] for r in timed)} GMRES iterations; "
+                   f"{sum(r['factorizations'] for r in timed)} factorisations; those without "
+                   f"one {per_it:.2f} ms an iteration")
     return out
 
 
@@ -188,9 +205,11 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             state = sim.step(state)
             r = state.records[-1]
-            print(f"update {state.updates_done}: {time.perf_counter() - t0:.1f} s (measurements"
-                  f" included), {r['steps_solved']} steps, cup {r['cup_volume']:.7e} m³",
-                  flush=True)
+            mine = [x for x in records if x["update"] == u + 1]
+            print(f"update {state.updates_done}: {time.perf_counter() - t0:.1f} s, of which"
+                  f" {sum(x['measured_s'] for x in mine):.1f} s the measurements and"
+                  f" {sum(x['run_solve_s'] for x in mine):.1f} s the run's global solves;"
+                  f" {r['steps_solved']} steps, cup {r['cup_volume']:.7e} m³", flush=True)
             if a.json:
                 with open(a.json, "w") as f:
                     json.dump(records, f)
