@@ -3,7 +3,7 @@ how many rows change branch between a stored factorisation and the Newton system
 and what an exact low-rank correction of those rows costs. Counts and seconds per solve.
 
     python benchmarks/bench_branch_update.py STATE [--updates 2] [--max-rows 600]
-        [--json FILE]
+        [--timing-only] [--json FILE]
 
 ``STATE`` is a ``state.npz`` written by ``bench_run.py --checkpoint`` for the ``paper`` preset;
 its mesh is read from it. The next ``--updates`` wear updates are solved in one process (the
@@ -22,6 +22,11 @@ It reports m, the GMRES iterations of the three (to the tolerance Newton asked f
 seconds of a fresh factorisation against the correction's set-up. A preconditioner restored
 from the checkpoint knows only its cavitated rows (its identity rows), so for those m counts
 cavitated ↔ other changes; for the ones built in the run, every branch.
+
+Every update is also split by where its time goes (the step's Newton solve, its global and
+local linear solves, the residual and film evaluations, the row scales and Jacobian stencils,
+the deformations, and the rest of the update outside the steps). ``--timing-only`` skips the
+extra solves and reports only that split, undisturbed by them.
 
 NOTES.md (solver decisions, session 37) and ``benchmarks/results/session37.txt`` read it. It
 patches private parts of ``hipwear.lubrication.ehl`` (``_build_truncated``,
@@ -80,8 +85,39 @@ class _RowCorrected:
         return np.concatenate([z - self.x_e @ y, y])
 
 
-def instrument(max_rows: int, records: list, update: list) -> None:
+TIMES: dict = {}
+
+
+def _timed(cls, name: str, key: str) -> None:
+    """Wrap ``cls.name`` so that its wall time adds up in ``TIMES[(update, key)]``."""
+    f0 = getattr(cls, name)
+
+    def f(*args, **kw):
+        t0 = time.perf_counter()
+        try:
+            return f0(*args, **kw)
+        finally:
+            k = (_UPDATE[0], key)
+            TIMES[k] = TIMES.get(k, 0.0) + time.perf_counter() - t0
+
+    setattr(cls, name, f)
+
+
+_UPDATE = [0]
+
+
+def instrument(max_rows: int, records: list, update: list, timing_only: bool = False) -> None:
     """Patch the solver so that each reusing global solve appends a record (see docstring)."""
+    global _UPDATE
+    _UPDATE = update
+    from hipwear.elasticity import DeformationOperator
+
+    for cls, name, key in [(ehl.EHLSolver, "solve", "steps"),
+                           (ehl.EHLSolver, "_local_solve", "local solves"),
+                           (ehl.EHLSolver, "_evaluate", "residual and film evaluations"),
+                           (ehl.EHLSolver, "_scales", "row scales and Jacobian stencils"),
+                           (DeformationOperator, "__call__", "deformations (within the above)")]:
+        _timed(cls, name, key)
     build0 = ehl.EHLSolver._build_truncated
     init0 = ehl._Preconditioner.__init__
     solve0 = ehl.EHLSolver._global_solve
@@ -104,7 +140,7 @@ def instrument(max_rows: int, records: list, update: list) -> None:
     def global_solve(self, matvec, rhs, rtol, jac, bk, s_l, s_h, rey, cav, con, reuse):
         pc, rec = self._precond, None
         t_meas = time.perf_counter()
-        if pc is not None and reuse and hasattr(pc, "cavitated"):
+        if pc is not None and reuse and hasattr(pc, "cavitated") and not timing_only:
             full = hasattr(pc, "branch")
             rows = np.flatnonzero(_branch(rey, cav) != pc.branch if full
                                   else cav != pc.cavitated)
@@ -185,11 +221,29 @@ def summary(records: list) -> list[str]:
     return out
 
 
+def split(update_s: float, global_s: float, times: dict, measured_s: float) -> str:
+    """One update's seconds by category (the measurements taken out of the steps')."""
+    steps = times.get("steps", 0.0) - measured_s
+    local = times.get("local solves", 0.0)
+    rows = [("steps (Newton solves)", steps), ("  global linear solves", global_s),
+            ("  local linear solves", local)]
+    rows += [(f"  {k}", times.get(k, 0.0)) for k in ("residual and film evaluations",
+                                                     "row scales and Jacobian stencils")]
+    rows.append(("  the rest of the steps (line search, branches, assembly glue)",
+                 steps - global_s - local - times.get("residual and film evaluations", 0.0)
+                 - times.get("row scales and Jacobian stencils", 0.0)))
+    rows.append(("outside the steps (cycle, wear, restore, start)", update_s - steps))
+    rows.append(("deformations, wherever they are", times.get("deformations (within the above)",
+                                                              0.0)))
+    return "\n".join(f"    {k:62s} {v:7.1f} s {100 * v / update_s:5.1f} %" for k, v in rows)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("state")
     ap.add_argument("--updates", type=int, default=2)
     ap.add_argument("--max-rows", type=int, default=600)
+    ap.add_argument("--timing-only", action="store_true")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     state = load_checkpoint(a.state)
@@ -197,7 +251,7 @@ def main(argv=None) -> int:
     sc = override_scenario(preset("paper"), {"numerics.n_theta": n_theta,
                                              "numerics.n_phi": n_phi})
     records, update = [], [0]
-    instrument(a.max_rows, records, update)
+    instrument(a.max_rows, records, update, a.timing_only)
     sim = Simulation(build_model(sc), processes=False)
     try:
         for u in range(a.updates):
@@ -205,11 +259,15 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             state = sim.step(state)
             r = state.records[-1]
+            wall = time.perf_counter() - t0
             mine = [x for x in records if x["update"] == u + 1]
-            print(f"update {state.updates_done}: {time.perf_counter() - t0:.1f} s, of which"
-                  f" {sum(x['measured_s'] for x in mine):.1f} s the measurements and"
-                  f" {sum(x['run_solve_s'] for x in mine):.1f} s the run's global solves;"
-                  f" {r['steps_solved']} steps, cup {r['cup_volume']:.7e} m³", flush=True)
+            meas = sum(x["measured_s"] for x in mine)
+            glob = sum(x["run_solve_s"] for x in mine)
+            print(f"update {state.updates_done}: {wall:.1f} s, of which {meas:.1f} s the"
+                  f" measurements; {r['steps_solved']} steps, cup {r['cup_volume']:.7e} m³",
+                  flush=True)
+            print(split(wall - meas, glob, {k: v for (uu, k), v in TIMES.items()
+                                           if uu == u + 1}, meas), flush=True)
             if a.json:
                 with open(a.json, "w") as f:
                     json.dump(records, f)
