@@ -88,8 +88,8 @@ class _RowCorrected:
 TIMES: dict = {}
 
 
-def _timed(cls, name: str, key: str) -> None:
-    """Wrap ``cls.name`` so that its wall time adds up in ``TIMES[(update, key)]``."""
+def _timed(cls, name: str, key: str, update: list) -> None:
+    """Wrap ``cls.name`` so that its wall time adds up in ``TIMES[(update[0], key)]``."""
     f0 = getattr(cls, name)
 
     def f(*args, **kw):
@@ -97,19 +97,14 @@ def _timed(cls, name: str, key: str) -> None:
         try:
             return f0(*args, **kw)
         finally:
-            k = (_UPDATE[0], key)
+            k = (update[0], key)
             TIMES[k] = TIMES.get(k, 0.0) + time.perf_counter() - t0
 
     setattr(cls, name, f)
 
 
-_UPDATE = [0]
-
-
 def instrument(max_rows: int, records: list, update: list, timing_only: bool = False) -> None:
     """Patch the solver so that each reusing global solve appends a record (see docstring)."""
-    global _UPDATE
-    _UPDATE = update
     from hipwear.elasticity import DeformationOperator
 
     for cls, name, key in [(ehl.EHLSolver, "solve", "steps"),
@@ -117,7 +112,7 @@ def instrument(max_rows: int, records: list, update: list, timing_only: bool = F
                            (ehl.EHLSolver, "_evaluate", "residual and film evaluations"),
                            (ehl.EHLSolver, "_scales", "row scales and Jacobian stencils"),
                            (DeformationOperator, "__call__", "deformations (within the above)")]:
-        _timed(cls, name, key)
+        _timed(cls, name, key, update)
     build0 = ehl.EHLSolver._build_truncated
     init0 = ehl._Preconditioner.__init__
     solve0 = ehl.EHLSolver._global_solve
