@@ -119,10 +119,12 @@ def test_reynolds_rows_equal_the_csr_product(scheme):
                    np.where(cav, dp.ravel(), 0.37 * dh.ravel()))
     np.testing.assert_array_equal(out, ref)
     # a local step's product: the rows of some cells only, in their order, the same bits
-    cells = np.sort(rng.choice(n, 40, replace=False))
-    part = np.full(len(cells), np.nan)
-    jac.rows(dp, dh, s_l, 0.37, rey, cav, part, cells)
-    np.testing.assert_array_equal(part, ref[cells])
+    # (the kernel reads cells beyond the stencils' reach from the edges by flat offsets and
+    # the others with bounds tests: both kinds are among them, and every cell in the last)
+    for cells in (np.sort(rng.choice(n, 40, replace=False)), np.arange(n)):
+        part = np.full(len(cells), np.nan)
+        jac.rows(dp, dh, s_l, 0.37, rey, cav, part, cells)
+        np.testing.assert_array_equal(part, ref[cells])
 
 
 def test_cross_film_terms_equal_the_solver_numpy_path():

@@ -335,31 +335,57 @@ def jacobian_stencils(p, h, eps, deps, u_theta, u_phi, dt, area, g_theta, g_phi,
 
 
 @njit(cache=True)
+def _accumulate(acc, st, field, i, ii, k, dj, j0, j1):
+    """``acc[j] += st[k, i, j] · field[ii, j + dj]`` for the ``j`` in ``[j0, j1)`` whose
+    ``j + dj`` is on the mesh (one stencil entry of a row of :func:`reynolds_rows`). Over
+    slices, so that the loop's indices are known to be non-negative and it is vectorised (the
+    additions of one cell stay in their order, and without ``fastmath`` nothing is fused)."""
+    nph = acc.size
+    j0 = max(j0, -dj)
+    j1 = min(j1, nph - dj)
+    if j1 <= j0:
+        return
+    coef = st[k, i, j0:j1]
+    val = field[ii, j0 + dj:j1 + dj]
+    part = acc[j0:j1]
+    for q in range(coef.size):
+        part[q] += coef[q] * val[q]
+
+
+@njit(cache=True)
 def reynolds_rows(a_st, a_k, a_di, a_dj, b_st, b_k, b_di, b_dj, dp, dh, s_l, s_h, rey, cav,
                   out):
     """``out[i] = −s_L (A dp + B dh)`` on the Reynolds rows, ``dp`` on the cavitated ones and
     ``s_h dh`` on the contact rows (all flat, length nθ·nφ); A and B as stencils, their
     offsets visited in column order (ascending di, then dj) as the CSR product sums them:
     the t-th is the stencil slot ``a_k[t]`` at offset ``(a_di[t], a_dj[t])`` (the stencils
-    are read in place, not copied into that order: session 28)."""
+    are read in place, not copied into that order: session 28).
+
+    A mesh row at a time: each stencil entry is added along the whole row (vectorised, see
+    :func:`_accumulate`), then the rows' branches are taken. Every cell's sums are formed from
+    0 with the same terms in the same order as the cell-by-cell loop of
+    :func:`reynolds_rows_at` (which this was until session 38), so the bits are equal; the
+    Reynolds sums of cavitated and contact cells are formed and not used. 256²: 0.9 against
+    2.0 ms a call (session 38, ``NOTES.md``)."""
     nt, nph = dp.shape
+    sa = np.empty(nph)
+    sb = np.empty(nph)
     for i in range(nt):
+        sa[:] = 0.0
+        sb[:] = 0.0
+        for t in range(a_di.size):
+            ii = i + a_di[t]
+            if 0 <= ii < nt:
+                _accumulate(sa, a_st, dp, i, ii, a_k[t], a_dj[t], 0, nph)
+        for t in range(b_di.size):
+            ii = i + b_di[t]
+            if 0 <= ii < nt:
+                _accumulate(sb, b_st, dh, i, ii, b_k[t], b_dj[t], 0, nph)
+        base = i * nph
         for j in range(nph):
-            r = i * nph + j
+            r = base + j
             if rey[r]:
-                sa = 0.0
-                for t in range(a_di.size):
-                    ii = i + a_di[t]
-                    jj = j + a_dj[t]
-                    if 0 <= ii < nt and 0 <= jj < nph:
-                        sa += a_st[a_k[t], i, j] * dp[ii, jj]
-                sb = 0.0
-                for t in range(b_di.size):
-                    ii = i + b_di[t]
-                    jj = j + b_dj[t]
-                    if 0 <= ii < nt and 0 <= jj < nph:
-                        sb += b_st[b_k[t], i, j] * dh[ii, jj]
-                out[r] = -s_l[r] * (sa + sb)
+                out[r] = -s_l[r] * (sa[j] + sb[j])
             elif cav[r]:
                 out[r] = dp[i, j]
             else:
@@ -370,33 +396,61 @@ def reynolds_rows(a_st, a_k, a_di, a_dj, b_st, b_k, b_di, b_dj, dp, dh, s_l, s_h
 def reynolds_rows_at(cells, a_st, a_k, a_di, a_dj, b_st, b_k, b_di, b_dj, dp, dh, s_l, s_h,
                      rey, cav, out):
     """:func:`reynolds_rows` on the rows ``cells`` (flat indices) only, ``out[q]`` being row
-    ``cells[q]``: the same operations, bit for bit (a local Newton step's product). The row
-    is written out again, not shared with :func:`reynolds_rows` through a helper: with one
-    (also with ``inline="always"``) the whole-mesh kernel ran 8–10× slower (measured,
-    session 20)."""
+    ``cells[q]``: the same operations, bit for bit (a local Newton step's product), cell by
+    cell (a local step's cells come in short runs along a row, too short for the row-wise
+    form). A cell farther than the stencils' reach from the mesh's edges reads its terms by
+    flat offsets, without the bounds tests (session 38: 20–30 % faster); the row is written out
+    here, not shared through a helper: with one (also with ``inline="always"``) the kernel ran
+    8–10× slower (measured, session 20)."""
     nt, nph = dp.shape
+    n = nt * nph
+    na = a_di.size
+    nb = b_di.size
+    a_flat = a_st.ravel()
+    b_flat = b_st.ravel()
+    dp_flat = dp.ravel()
+    dh_flat = dh.ravel()
+    a_off = np.empty(na, np.int64)
+    a_pl = np.empty(na, np.int64)
+    b_off = np.empty(nb, np.int64)
+    b_pl = np.empty(nb, np.int64)
+    reach = 0
+    for t in range(na):
+        a_off[t] = a_di[t] * nph + a_dj[t]
+        a_pl[t] = a_k[t] * n
+        reach = max(reach, abs(a_di[t]), abs(a_dj[t]))
+    for t in range(nb):
+        b_off[t] = b_di[t] * nph + b_dj[t]
+        b_pl[t] = b_k[t] * n
+        reach = max(reach, abs(b_di[t]), abs(b_dj[t]))
     for q in range(cells.size):
         r = cells[q]
         i = r // nph
         j = r - i * nph
         if rey[r]:
             sa = 0.0
-            for t in range(a_di.size):
-                ii = i + a_di[t]
-                jj = j + a_dj[t]
-                if 0 <= ii < nt and 0 <= jj < nph:
-                    sa += a_st[a_k[t], i, j] * dp[ii, jj]
             sb = 0.0
-            for t in range(b_di.size):
-                ii = i + b_di[t]
-                jj = j + b_dj[t]
-                if 0 <= ii < nt and 0 <= jj < nph:
-                    sb += b_st[b_k[t], i, j] * dh[ii, jj]
+            if reach <= i < nt - reach and reach <= j < nph - reach:
+                for t in range(na):
+                    sa += a_flat[a_pl[t] + r] * dp_flat[r + a_off[t]]
+                for t in range(nb):
+                    sb += b_flat[b_pl[t] + r] * dh_flat[r + b_off[t]]
+            else:
+                for t in range(na):
+                    ii = i + a_di[t]
+                    jj = j + a_dj[t]
+                    if 0 <= ii < nt and 0 <= jj < nph:
+                        sa += a_st[a_k[t], i, j] * dp[ii, jj]
+                for t in range(nb):
+                    ii = i + b_di[t]
+                    jj = j + b_dj[t]
+                    if 0 <= ii < nt and 0 <= jj < nph:
+                        sb += b_st[b_k[t], i, j] * dh[ii, jj]
             out[q] = -s_l[r] * (sa + sb)
         elif cav[r]:
-            out[q] = dp[i, j]
+            out[q] = dp_flat[r]
         else:
-            out[q] = s_h * dh[i, j]
+            out[q] = s_h * dh_flat[r]
 
 
 @njit(cache=True)
