@@ -365,8 +365,9 @@ def reynolds_rows(a_st, a_k, a_di, a_dj, b_st, b_k, b_di, b_dj, dp, dh, s_l, s_h
     :func:`_accumulate`), then the rows' branches are taken. Every cell's sums are formed from
     0 with the same terms in the same order as the cell-by-cell loop of
     :func:`reynolds_rows_at` (which this was until session 38), so the bits are equal; the
-    Reynolds sums of cavitated and contact cells are formed and not used. 256²: 0.9 against
-    2.0 ms a call (session 38, ``NOTES.md``)."""
+    Reynolds sums of cavitated and contact cells are formed and not used. At 256² the product
+    less its deformation is ≈ 0.7 ms (30 %) cheaper a global Newton-Krylov iteration
+    (session 38, ``NOTES.md``; ``benchmarks/bench_iteration_parts.py``)."""
     nt, nph = dp.shape
     sa = np.empty(nph)
     sb = np.empty(nph)
@@ -399,7 +400,8 @@ def reynolds_rows_at(cells, a_st, a_k, a_di, a_dj, b_st, b_k, b_di, b_dj, dp, dh
     ``cells[q]``: the same operations, bit for bit (a local Newton step's product), cell by
     cell (a local step's cells come in short runs along a row, too short for the row-wise
     form). A cell farther than the stencils' reach from the mesh's edges reads its terms by
-    flat offsets, without the bounds tests (session 38: 20–30 % faster); the row is written out
+    flat offsets, without the bounds tests (session 38: a local iteration's product less its
+    deformation 0.85 against 1.15 ms at 256²); the row is written out
     here, not shared through a helper: with one (also with ``inline="always"``) the kernel ran
     8–10× slower (measured, session 20)."""
     nt, nph = dp.shape
