@@ -33,7 +33,9 @@ the best of 3 factorisations and of 10 solves, and the two solutions' largest di
 NOTES.md (solver decisions, session 38) and ``benchmarks/results/session38.txt`` read it. It
 patches ``krylov.gmres`` as the lubrication solver sees it, ``DeformationOperator.__call__``
 and ``EHLSolver._local_solve``/``_global_solve`` for the measurement; with ``--local gmres``
-the solver's path is unchanged.
+the solver's path is unchanged. The compiled kernels ``jacobian_stencils`` and ``reynolds_rows``
+are also timed per call (the first update of a process includes their compile where numba's
+cache is cold).
 """
 
 from __future__ import annotations
@@ -54,6 +56,8 @@ from hipwear.model import build_model  # noqa: E402
 from hipwear.simulation import Simulation, load_checkpoint  # noqa: E402
 
 PARTS = ("gmres", "product", "deformation", "preconditioner")
+# compiled kernels timed per call (called from Python, so a wrapper on the module sees them)
+KERNELS = ("jacobian_stencils", "reynolds_rows")
 
 
 def _zero() -> dict:
@@ -61,6 +65,9 @@ def _zero() -> dict:
     c.update({"global iterations": 0, "local iterations": 0, "global solves": 0,
               "local solves": 0, "deformations": 0, "factorisations": 0,
               "factorisation s": 0.0})
+    for name in KERNELS:
+        c[f"{name} calls"] = 0
+        c[f"{name} s"] = 0.0
     return c
 
 
@@ -154,6 +161,22 @@ def instrument(counts: dict, local_mode: str) -> None:
             counts["factorisations"] += 1
             counts["factorisation s"] += time.perf_counter() - t0
 
+    from hipwear.lubrication import kernels
+
+    def timed(name):
+        f0 = getattr(kernels, name)
+
+        def f(*args, **kw):
+            t0 = time.perf_counter()
+            try:
+                return f0(*args, **kw)
+            finally:
+                counts[f"{name} calls"] += 1
+                counts[f"{name} s"] += time.perf_counter() - t0
+        setattr(kernels, name, f)
+
+    for name in KERNELS:
+        timed(name)
     DeformationOperator.__call__ = deform
     ehl.krylov.gmres = gmres
     ehl.EHLSolver._local_solve = local_gmres if local_mode == "gmres" else local_direct
@@ -282,6 +305,9 @@ def main(argv=None) -> int:
                   f"({counts['factorisation s']:.1f} s); cup {r['cup_volume']:.8e} m³; "
                   f"work unit {1e3 * wu:.3f} ms", flush=True)
             print("\n".join(table(counts, wu)), flush=True)
+            per_call = {k: 1e3 * counts[f"{k} s"] / max(1, counts[f"{k} calls"]) for k in KERNELS}
+            print("    kernels: " + ", ".join(f"{k} {counts[f'{k} calls']} calls {per_call[k]:.3f}"
+                                           f" ms a call" for k in KERNELS), flush=True)
             if a.json:
                 with open(a.json, "w") as f:
                     json.dump(rows, f, indent=1)

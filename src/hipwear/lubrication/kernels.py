@@ -251,68 +251,98 @@ def _couette_b(b, pos, w, u, axis, nt, nph, s_m2, s_m1, s_0, s_p1, s_p2):
 def jacobian_stencils(p, h, eps, deps, u_theta, u_phi, dt, area, g_theta, g_phi, g_rim,
                       g_trim0, g_trim1, scheme):
     """:func:`.reynolds.jacobian_stencils`: A on OFFSETS_5, B on OFFSETS_5 (scheme 1) or
-    OFFSETS_9 (scheme 2), slots in the order of those tuples."""
+    OFFSETS_9 (scheme 2), slots in the order of those tuples.
+
+    A mesh row at a time (session 38): each face family's terms are added along the whole row,
+    in the order the cell-by-cell form took them for each entry (N, S, E, W faces, then the rim
+    and the θ-boundary faces), so every entry receives the same terms in the same order and
+    the bits are those of :func:`.reynolds.jacobian_stencils_plain` (``tests/test_kernels.py``)."""
     nt, nph = p.shape
     C, N, S, E, W = 0, 1, 2, 3, 4
     a = np.zeros((5, nt, nph))
     nb = 9 if scheme == 2 else 5
     b = np.zeros((nb, nt, nph))
     for i in range(nt):
-        for j in range(nph):
-            # --- A: the order of the array statements of the plain form
-            if i < nt - 1:
-                c = 0.5 * (eps[i + 1, j] + eps[i, j]) * g_theta[i]
-                a[N, i, j] += c
-                a[C, i, j] -= c
-            if i >= 1:
-                c = 0.5 * (eps[i, j] + eps[i - 1, j]) * g_theta[i - 1]
-                a[S, i, j] += c
-                a[C, i, j] -= c
-            if j < nph - 1:
-                c = 0.5 * (eps[i, j + 1] + eps[i, j]) * g_phi[i]
-                a[E, i, j] += c
-                a[C, i, j] -= c
-            if j >= 1:
-                c = 0.5 * (eps[i, j] + eps[i, j - 1]) * g_phi[i]
-                a[W, i, j] += c
-                a[C, i, j] -= c
-            if j == 0:
-                a[C, i, j] -= eps[i, 0] * g_rim[i]
-            if j == nph - 1:
-                a[C, i, j] -= eps[i, nph - 1] * g_rim[i]
-            if i == 0:
-                a[C, i, j] -= eps[0, j] * g_trim0
-            if i == nt - 1:
-                a[C, i, j] -= eps[nt - 1, j] * g_trim1
-            # --- B, Poiseuille part
-            if i < nt - 1:
-                dpt = (p[i + 1, j] - p[i, j]) * 0.5 * g_theta[i]
-                b[C, i, j] += dpt * deps[i, j]
-                b[N, i, j] += dpt * deps[i + 1, j]
-            if i >= 1:
-                dpt = (p[i, j] - p[i - 1, j]) * 0.5 * g_theta[i - 1]
-                b[S, i, j] -= dpt * deps[i - 1, j]
-                b[C, i, j] -= dpt * deps[i, j]
-            if j < nph - 1:
-                dpp = (p[i, j + 1] - p[i, j]) * 0.5 * g_phi[i]
-                b[C, i, j] += dpp * deps[i, j]
-                b[E, i, j] += dpp * deps[i, j + 1]
-            if j >= 1:
-                dpp = (p[i, j] - p[i, j - 1]) * 0.5 * g_phi[i]
-                b[W, i, j] -= dpp * deps[i, j - 1]
-                b[C, i, j] -= dpp * deps[i, j]
-            if j == 0:
-                b[C, i, j] -= g_rim[i] * deps[i, 0] * p[i, 0]
-            if j == nph - 1:
-                b[C, i, j] -= g_rim[i] * deps[i, nph - 1] * p[i, nph - 1]
-            if i == 0:
-                b[C, i, j] -= g_trim0 * deps[0, j] * p[0, j]
-            if i == nt - 1:
-                b[C, i, j] -= g_trim1 * deps[nt - 1, j] * p[nt - 1, j]
-    # --- B, Couette part (interior faces, then the rim faces), squeeze
+        aC = a[C, i]
+        bC = b[C, i]
+        e0 = eps[i]
+        d0 = deps[i]
+        p0 = p[i]
+        if i < nt - 1:
+            aN = a[N, i]
+            bN = b[N, i]
+            e1 = eps[i + 1]
+            d1 = deps[i + 1]
+            p1 = p[i + 1]
+            g = g_theta[i]
+            for j in range(nph):
+                c = 0.5 * (e1[j] + e0[j]) * g
+                aN[j] += c
+                aC[j] -= c
+        if i >= 1:
+            aS = a[S, i]
+            em = eps[i - 1]
+            g = g_theta[i - 1]
+            for j in range(nph):
+                c = 0.5 * (e0[j] + em[j]) * g
+                aS[j] += c
+                aC[j] -= c
+        aE = a[E, i]
+        aW = a[W, i]
+        g = g_phi[i]
+        for j in range(nph - 1):
+            c = 0.5 * (e0[j + 1] + e0[j]) * g
+            aE[j] += c
+            aC[j] -= c
+        for j in range(1, nph):
+            c = 0.5 * (e0[j] + e0[j - 1]) * g
+            aW[j] += c
+            aC[j] -= c
+        aC[0] -= e0[0] * g_rim[i]
+        aC[nph - 1] -= e0[nph - 1] * g_rim[i]
+        if i == 0:
+            for j in range(nph):
+                aC[j] -= e0[j] * g_trim0
+        if i == nt - 1:
+            for j in range(nph):
+                aC[j] -= e0[j] * g_trim1
+        # --- B, Poiseuille part
+        if i < nt - 1:
+            g = g_theta[i]
+            for j in range(nph):
+                dpt = (p1[j] - p0[j]) * 0.5 * g
+                bC[j] += dpt * d0[j]
+                bN[j] += dpt * d1[j]
+        if i >= 1:
+            bS = b[S, i]
+            dm = deps[i - 1]
+            pm = p[i - 1]
+            g = g_theta[i - 1]
+            for j in range(nph):
+                dpt = (p0[j] - pm[j]) * 0.5 * g
+                bS[j] -= dpt * dm[j]
+                bC[j] -= dpt * d0[j]
+        bE = b[E, i]
+        bW = b[W, i]
+        g = g_phi[i]
+        for j in range(nph - 1):
+            dpp = (p0[j + 1] - p0[j]) * 0.5 * g
+            bC[j] += dpp * d0[j]
+            bE[j] += dpp * d0[j + 1]
+        for j in range(1, nph):
+            dpp = (p0[j] - p0[j - 1]) * 0.5 * g
+            bW[j] -= dpp * d0[j - 1]
+            bC[j] -= dpp * d0[j]
+        bC[0] -= g_rim[i] * d0[0] * p0[0]
+        bC[nph - 1] -= g_rim[i] * d0[nph - 1] * p0[nph - 1]
+        if i == 0:
+            for j in range(nph):
+                bC[j] -= g_trim0 * d0[j] * p0[j]
+        if i == nt - 1:
+            for j in range(nph):
+                bC[j] -= g_trim1 * d0[j] * p0[j]
     _, pt, wt, _, pp, wp = _face_tables(h, u_theta, u_phi, scheme)
     if scheme == 2:
-        # OFFSETS_9 = C, N, S, E, W, (2, 0), (−2, 0), (0, 2), (0, −2)
         _couette_b(b, pt, wt, u_theta, 0, nt, nph, 6, S, C, N, 5)
         _couette_b(b, pp, wp, u_phi, 1, nt, nph, 8, W, C, E, 7)
     else:
@@ -320,17 +350,19 @@ def jacobian_stencils(p, h, eps, deps, u_theta, u_phi, dt, area, g_theta, g_phi,
         _couette_b(b, pp, wp, u_phi, 1, nt, nph, -1, W, C, E, -1)
     steady = not np.isfinite(dt)
     for i in range(nt):
-        for j in range(nph):
-            if j == 0:
-                b[C, i, j] += 6.0 * u_phi[i, 0]
-            if j == nph - 1:
-                b[C, i, j] -= 6.0 * u_phi[i, nph]
-            if i == 0:
-                b[C, i, j] += 6.0 * u_theta[0, j]
-            if i == nt - 1:
-                b[C, i, j] -= 6.0 * u_theta[nt, j]
-            if not steady:
-                b[C, i, j] -= 12.0 * area[i, j] / dt
+        bC = b[C, i]
+        bC[0] += 6.0 * u_phi[i, 0]
+        bC[nph - 1] -= 6.0 * u_phi[i, nph]
+        if i == 0:
+            for j in range(nph):
+                bC[j] += 6.0 * u_theta[0, j]
+        if i == nt - 1:
+            for j in range(nph):
+                bC[j] -= 6.0 * u_theta[nt, j]
+        if not steady:
+            ar = area[i]
+            for j in range(nph):
+                bC[j] -= 12.0 * ar[j] / dt
     return a, b
 
 
