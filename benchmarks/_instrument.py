@@ -6,6 +6,8 @@ Instrumentation only; the benchmarks import it as a sibling module (``python ben
 from __future__ import annotations
 
 import dataclasses
+import time
+from collections.abc import Callable
 
 from hipwear.lubrication import ehl
 
@@ -22,6 +24,21 @@ def count_deformations(solver: ehl.EHLSolver) -> list[int]:
 
     solver.deform = counted
     return count
+
+
+def time_calls(owner, name: str, add: Callable[[float], None]) -> None:
+    """Wrap ``owner.name`` (a class's method, or a module's function called from Python) so
+    that each call's wall seconds are passed to ``add``, also when the call raises."""
+    f0 = getattr(owner, name)
+
+    def timed(*args, **kw):
+        t0 = time.perf_counter()
+        try:
+            return f0(*args, **kw)
+        finally:
+            add(time.perf_counter() - t0)
+
+    setattr(owner, name, timed)
 
 
 def solver_fields(text: str, option: str, extra: tuple[str, ...] = ()) -> tuple[dict, dict]:

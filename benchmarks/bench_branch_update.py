@@ -43,6 +43,7 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from _instrument import time_calls  # noqa: E402
 
 from hipwear import krylov  # noqa: E402
 from hipwear.config import override_scenario, preset  # noqa: E402
@@ -90,17 +91,11 @@ TIMES: dict = {}
 
 def _timed(cls, name: str, key: str, update: list) -> None:
     """Wrap ``cls.name`` so that its wall time adds up in ``TIMES[(update[0], key)]``."""
-    f0 = getattr(cls, name)
+    def add(seconds):
+        k = (update[0], key)
+        TIMES[k] = TIMES.get(k, 0.0) + seconds
 
-    def f(*args, **kw):
-        t0 = time.perf_counter()
-        try:
-            return f0(*args, **kw)
-        finally:
-            k = (update[0], key)
-            TIMES[k] = TIMES.get(k, 0.0) + time.perf_counter() - t0
-
-    setattr(cls, name, f)
+    time_calls(cls, name, add)
 
 
 def instrument(max_rows: int, records: list, update: list, timing_only: bool = False) -> None:

@@ -48,10 +48,11 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from _instrument import time_calls  # noqa: E402
 
 from hipwear.config import override_scenario, preset  # noqa: E402
 from hipwear.elasticity import DeformationOperator, time_work_unit  # noqa: E402
-from hipwear.lubrication import ehl  # noqa: E402
+from hipwear.lubrication import ehl, kernels  # noqa: E402
 from hipwear.model import build_model  # noqa: E402
 from hipwear.simulation import Simulation, load_checkpoint  # noqa: E402
 
@@ -63,9 +64,8 @@ KERNELS = ("jacobian_stencils", "reynolds_rows")
 def _zero() -> dict:
     c = {f"{kind} {p}": 0.0 for kind in ("global", "local") for p in PARTS}
     c.update({"global iterations": 0, "local iterations": 0, "global solves": 0,
-              "local solves": 0, "deformations": 0, "factorisations": 0,
-              "factorisation s": 0.0})
-    for name in KERNELS:
+              "local solves": 0, "deformations": 0})
+    for name in ("factorisation", *KERNELS):
         c[f"{name} calls"] = 0
         c[f"{name} s"] = 0.0
     return c
@@ -115,15 +115,16 @@ def instrument(counts: dict, local_mode: str) -> None:
         counts[f"{kind} iterations"] += sol.iterations
         return sol
 
-    local0 = ehl.EHLSolver._local_solve
-
-    def local_gmres(self, *args, **kw):
-        counts["local solves"] += 1
-        prev, where[0] = where[0], "local"
-        try:
-            return local0(self, *args, **kw)
-        finally:
-            where[0] = prev
+    def tagged(kind, f0):
+        """``f0`` counted as a ``kind`` solve, the GMRES calls inside it booked to ``kind``."""
+        def f(self, *args, **kw):
+            counts[f"{kind} solves"] += 1
+            prev, where[0] = where[0], kind
+            try:
+                return f0(self, *args, **kw)
+            finally:
+                where[0] = prev
+        return f
 
     def local_direct(self, cells, matvec_rows, jac, bk, s_l, s_h, rey, cav, con, rhs, rtol):
         # the local system solved with its truncated matrix alone: no GMRES, no products
@@ -141,47 +142,20 @@ def instrument(counts: dict, local_mode: str) -> None:
         x[n:] = y[len(cells):]
         return x, 1, 0
 
-    global0 = ehl.EHLSolver._global_solve
+    def add(key):
+        def f(seconds):
+            counts[f"{key} calls"] += 1
+            counts[f"{key} s"] += seconds
+        return f
 
-    def global_solve(self, *args, **kw):
-        counts["global solves"] += 1
-        prev, where[0] = where[0], "global"
-        try:
-            return global0(self, *args, **kw)
-        finally:
-            where[0] = prev
-
-    build0 = ehl.EHLSolver._build_truncated
-
-    def build(self, *args, **kw):
-        t0 = time.perf_counter()
-        try:
-            return build0(self, *args, **kw)
-        finally:
-            counts["factorisations"] += 1
-            counts["factorisation s"] += time.perf_counter() - t0
-
-    from hipwear.lubrication import kernels
-
-    def timed(name):
-        f0 = getattr(kernels, name)
-
-        def f(*args, **kw):
-            t0 = time.perf_counter()
-            try:
-                return f0(*args, **kw)
-            finally:
-                counts[f"{name} calls"] += 1
-                counts[f"{name} s"] += time.perf_counter() - t0
-        setattr(kernels, name, f)
-
+    time_calls(ehl.EHLSolver, "_build_truncated", add("factorisation"))
     for name in KERNELS:
-        timed(name)
+        time_calls(kernels, name, add(name))
     DeformationOperator.__call__ = deform
     ehl.krylov.gmres = gmres
-    ehl.EHLSolver._local_solve = local_gmres if local_mode == "gmres" else local_direct
-    ehl.EHLSolver._global_solve = global_solve
-    ehl.EHLSolver._build_truncated = build
+    ehl.EHLSolver._local_solve = (tagged("local", ehl.EHLSolver._local_solve)
+                                  if local_mode == "gmres" else local_direct)
+    ehl.EHLSolver._global_solve = tagged("global", ehl.EHLSolver._global_solve)
 
 
 def table(c: dict, wu: float) -> list[str]:
@@ -301,7 +275,7 @@ def main(argv=None) -> int:
             print(f"update {state.updates_done} (local steps: {a.local}): {wall:.1f} s = "
                   f"{wall / wu:.3g} WU, {r['steps_solved']} steps, {counts['deformations']}"
                   f" deformations, {counts['global solves']} global / {counts['local solves']}"
-                  f" local solves, {counts['factorisations']} factorisations "
+                  f" local solves, {counts['factorisation calls']} factorisations "
                   f"({counts['factorisation s']:.1f} s); cup {r['cup_volume']:.8e} m³; "
                   f"work unit {1e3 * wu:.3f} ms", flush=True)
             print("\n".join(table(counts, wu)), flush=True)
