@@ -68,3 +68,71 @@ def test_steady_example_is_a_hamrock_dowson_case(tmp_path):
         assert abs(h.max() - h.min()) <= 1e-6 * h.max()
         # the boundary film (20 nm) binds in the side lobes at 3 kN (docs/verification.md)
         assert 19.9e-9 <= h.min() <= 30e-9
+
+
+def _clean_error(res, *fragments):
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output and res.exception is None or isinstance(
+        res.exception, SystemExit), res.output
+    for f in fragments:
+        assert f in res.output, res.output
+
+
+def test_an_output_path_that_is_a_file_is_refused_before_computing(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[numerics]\nn_theta = 16\nn_phi = 16\nsteps_per_cycle = 8\n")
+    for args in (["run", str(cfg)], ["cycle", str(cfg)], ["study", "--config", str(cfg)],
+                 ["plot", "gait", str(cfg)], ["convergence", str(cfg), "--grid", "16"],
+                 ["sweep", str(ROOT / "examples" / "sweep_quick.toml")],
+                 ["optimize", str(ROOT / "examples" / "optimize_quick.toml")]):
+        res = runner.invoke(app, args + ["-o", str(afile)])
+        _clean_error(res, "exists and is not a directory")
+    assert afile.read_text() == "x"
+
+
+def test_convergence_checks_its_whole_plan_first(tmp_path):
+    out = tmp_path / "conv"
+    for args, fragments in ((["--grid", "16,3"], ["numerics.n_theta = 3", ">= 8"]),
+                            (["--steps", "1"], ["numerics.steps_per_cycle = 1"]),
+                            (["--grid", "48.7"], ["'48.7' is not an integer"]),
+                            (["--grid", "inf"], ["'inf' is not an integer"])):
+        res = runner.invoke(app, ["convergence", "--preset", "quick", "-o", str(out)] + args)
+        _clean_error(res, *fragments)
+        assert not out.exists()  # nothing ran, nothing was written
+
+
+def test_unwritable_outputs_and_unknown_cases_are_clean_errors(tmp_path):
+    res = runner.invoke(app, ["config-reference", "-o", str(tmp_path / "no" / "x.md")])
+    _clean_error(res, "cannot be written")
+    res = runner.invoke(app, ["write-config", "quick", "-o", str(tmp_path / "no" / "x.toml")])
+    _clean_error(res, "cannot be written")
+    res = runner.invoke(app, ["verify", "-k", "no-such-case"])
+    _clean_error(res, "no verification case", "elastic/dcfft")
+
+
+def test_run_and_resume_keep_to_what_the_directory_holds(tmp_path):
+    from hipwear.config import preset, save_scenario
+    from hipwear.runs import load_run_options, save_run_options
+
+    # a finished result without its checkpoint is still not overwritten unasked
+    done = tmp_path / "done"
+    done.mkdir()
+    (done / "result.nc").write_text("a result")
+    res = runner.invoke(app, ["run", "--preset", "quick", "-o", str(done)])
+    _clean_error(res, "already holds a finished run (result.nc)", "--overwrite")
+    assert (done / "result.nc").read_text() == "a result"
+    # resume keeps the run's --map-every and refuses another
+    half = tmp_path / "half"
+    half.mkdir()
+    save_scenario(preset("quick"), half / "scenario.toml")
+    save_run_options(half, map_every=2)
+    assert load_run_options(half) == {"map_every": 2}
+    res = runner.invoke(app, ["resume", str(half), "--map-every", "3"])
+    _clean_error(res, "--map-every 3", "started with --map-every 2")
+    (half / "run.json").write_text('{"map_every": 0}')
+    res = runner.invoke(app, ["resume", str(half)])
+    _clean_error(res, "run.json", "map_every = 0")
+    res = runner.invoke(app, ["resume", str(tmp_path / "nowhere")])
+    _clean_error(res, "no such directory")

@@ -322,6 +322,26 @@ def test_override_errors_are_config_errors(tmp_path):
         load_scenario(p, overrides={"numerics..n_theta": 1})
 
 
+def test_overrides_of_one_table_meet_the_file_rules_together():
+    base = preset("quick")
+    # clearance and cup radius together are an error, as in a file (not the last one wins)
+    with pytest.raises(ConfigError, match="radial_clearance or bearing.cup_radius, not both"):
+        override_scenario(base, {"bearing.radial_clearance": 20e-6, "bearing.cup_radius": 0.0183})
+    # either alone replaces the other
+    s = override_scenario(base, {"bearing.cup_radius": 0.0183})
+    assert s.bearing.radial_clearance is None and s.bearing.cup_radius == 0.0183
+    # a table given as a value and a key inside it: neither silently wins, in either order
+    for over in ({"numerics": 1, "numerics.max_cycles": 5},
+                 {"numerics.max_cycles": 5, "numerics": 1},
+                 {"bearing.cup_shape": {"kind": "sphere"}, "bearing.cup_shape.kind": "sphere"}):
+        with pytest.raises(ConfigError, match="one sets .* as a whole and the other a key"):
+            override_scenario(base, over)
+    # keys of one table merge with what the base has
+    s = override_scenario(base, {"numerics.n_theta": 32, "numerics.n_phi": 40})
+    assert (s.numerics.n_theta, s.numerics.n_phi) == (32, 40)
+    assert s.numerics.steps_per_cycle == base.numerics.steps_per_cycle
+
+
 def test_parse_overrides_reads_toml_values():
     o = parse_overrides(["numerics.n_theta=64", "bearing.radial_clearance = 2.5e-5",
                          "gait.kind=constant", 'name="x y"', "gait.load_times=[0.0, 0.5, 0.7]",

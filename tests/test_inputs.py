@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from hipwear.config import ConfigError
@@ -138,6 +138,7 @@ def test_gait_values_round_trip_exactly(tmp_path_factory, steps, data):
     t = np.cumsum(steps)
     loads = [data.draw(st.tuples(_finite, _finite, _finite)) for _ in range(n)]
     angles = [data.draw(st.tuples(_angle, _angle, _angle)) for _ in range(n)]
+    assume(np.any(np.array(loads)))  # an all-zero gait is rejected (test_malformed_csv_...)
     assert np.all(np.diff(t) > 0)  # steps >= 1e-3 s are far above the ulp of t <= 120 s
     lines = [", ".join(GAIT_COLUMNS)]
     for k in range(n):

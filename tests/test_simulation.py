@@ -53,6 +53,28 @@ def test_run_records_every_update_and_volumes_accumulate(tiny_run):
     assert st.finished
 
 
+def test_result_dataset_names_every_field_and_its_units(tiny_run):
+    from hipwear.results import history_csv, simulation_dataset
+
+    sc, sim, st = tiny_run
+    ds = simulation_dataset(sim.model, st, sim.cup_sampler)
+    for name, var in {**ds.data_vars, **ds.coords}.items():
+        if name in ds.dims and name not in ("update", "map_update"):
+            continue  # plain index coordinates (step, peak: see their own entries)
+        assert var.attrs.get("units") and var.attrs.get("long_name"), name
+    assert ds["cup_rate"].attrs["units"] == "m3/cycle" == ds["total_rate"].attrs["units"]
+    # λ statistics per update (Eq. 4: λ = h / R_a)
+    ra = sc.wear.roughness
+    assert np.array_equal(ds["lambda_min"].values, ds["h_min"].values / ra)
+    assert np.all(ds["lambda_min"].values <= ds["lambda_loaded_mean"].values)
+    assert np.all((ds["low_lambda_fraction"] >= 0) & (ds["low_lambda_fraction"] <= 1))
+    for v in ds.data_vars.values():
+        if v.dims == ("update",):
+            assert np.all(np.isfinite(v.values)), v.name
+    assert "lambda_loaded_mean" in history_csv(ds).splitlines()[0].split(",")
+    assert "date_created" in ds.attrs and ds.attrs["run_seconds"] > 0
+
+
 def test_checkpoint_round_trip_and_wrong_scenario(tmp_path, tiny_run):
     sc, sim, st = tiny_run
     path = save_checkpoint(st, tmp_path / "checkpoint.npz", scenario_hash(sc))
@@ -279,14 +301,21 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, tiny_run):
 
 
 def test_dry_archard_rate_is_nearly_constant_and_lubricated_runs_in():
-    dry = Simulation(build_model(_scenario({"wear": {"mode": "dry"},
-                                            "numerics": {"n_theta": 24, "n_phi": 24}}))).run()
+    dry_sim = Simulation(build_model(_scenario({"wear": {"mode": "dry"},
+                                                "numerics": {"n_theta": 24, "n_phi": 24}})))
+    dry = dry_sim.run()
     rate = np.array([r["cup_rate"] + r["head_rate"] for r in dry.records])
     # Archard with a fixed load: ∫ p |v| dA changes only as the contact spreads (few %)
     assert np.ptp(rate) / rate.mean() < 0.15
     # dry wear: cup and head volumes agree closely (same p, v, no steep film law)
     r = dry.records[-1]
     assert abs(r["cup_volume"] / r["head_volume"] - 1) < 0.02
+    # a dry run's result has no film columns (rather than NaN ones)
+    from hipwear.results import simulation_dataset
+
+    ds = simulation_dataset(dry_sim.model, dry)
+    assert "h_min" not in ds and "lambda_min" not in ds and "steps_solved" not in ds
+    assert all(np.all(np.isfinite(v.values)) for v in ds.data_vars.values())
 
 
 def test_results_depend_on_kw_times_cycles_only():

@@ -154,6 +154,38 @@ def test_invalid_combination_is_reported_per_case():
     assert "wear.boundary_film" in bad.error and "radial clearance 1e-08" in bad.error
 
 
+def test_parameters_that_overlap_are_an_error_not_a_silent_choice():
+    # clearance and cup radius are one quantity: a file may give only one, and so may a sweep
+    with pytest.raises(ConfigError, match="(?s)every case is invalid.*not both"):
+        sweep_spec_from_dict(_spec({"bearing.radial_clearance": [20e-6, 25e-6],
+                                    "bearing.cup_radius": [0.0182, 0.0183]}))
+    # a section given a value beside a key inside it would reset the section's base values
+    with pytest.raises(ConfigError, match="one sets 'numerics' as a whole"):
+        sweep_spec_from_dict(_spec({"numerics": [1, 2], "numerics.max_cycles": [5]}))
+
+
+def test_optimize_spec_checks_every_end_of_its_ranges():
+    from hipwear.optimize import optimize_spec_from_dict
+
+    def spec(gaussian=None, parameters=None):
+        data = {"optimize": {"preset": "quick", "trials": 4}, "base": dict(TINY),
+                "cup_shape": {"families": ["gaussian"],
+                              "gaussian": gaussian or {"depth": {"low": 1e-6, "high": 2e-6}}}}
+        if parameters:
+            data["parameters"] = parameters
+        return optimize_spec_from_dict(data, source="o.toml")
+
+    assert spec().family_space["gaussian"]["depth"].ends() == (1e-6, 2e-6)
+    # the middle (1e-6) is valid; the low end is not
+    with pytest.raises(ConfigError, match=r"gaussian.depth = -1e-06, an end of the range"):
+        spec({"depth": {"low": -1e-6, "high": 3e-6}})
+    with pytest.raises(ConfigError, match=r"bearing.radial_clearance = -2e-05.*"
+                                          r"bearing.radial_clearance = -2e-05: a finite"):
+        spec(parameters={"bearing.radial_clearance": {"low": -20e-6, "high": 40e-6}})
+    with pytest.raises(ConfigError, match=r"wear.roughness = 'x', a choice"):
+        spec(parameters={"wear.roughness": {"choices": [20e-9, "x"]}})
+
+
 def test_gathering_synthetic_records_with_table_values():
     spec = sweep_spec_from_dict(_spec({"bearing.cup_shape": [
         {"kind": "sphere"}, {"kind": "gaussian", "depth": 1e-6, "sigma_deg": 15.0}]},

@@ -522,3 +522,34 @@ def test_rate_sampling_conserves_the_volume_between_cup_and_head():
     assert gaps[0] < 0.02 and gaps[1] < 0.01, gaps
     with pytest.raises(ValueError, match="head_sampling"):
         cycle_wear(WearLaw(), cup, hs, p, h, samples.omega, samples.dt, head_sampling="x")
+
+
+def test_film_statistics_hand_worked():
+    # two steps on a 4 × 4 cup mesh; R_a = 40 nm, cut-off λ = 3 (120 nm)
+    from hipwear.wear import film_statistics
+
+    cup = cup_grid(4, 4, R)
+    area = cup.cell_areas()
+    law = WearLaw(roughness=40e-9, lambda_cutoff=3.0)
+    p = np.zeros((2, 4, 4))
+    h = np.full((2, 4, 4), 400e-9)
+    p[0, 0, 0], h[0, 0, 0] = 10e6, 40e-9     # λ = 1, loaded
+    p[0, 1, 2], h[0, 1, 2] = 5e6, 200e-9     # λ = 5, loaded
+    p[1, 3, 3], h[1, 3, 3] = 1e6, 80e-9      # λ = 2, loaded
+    h[1, 2, 2] = 20e-9                        # λ = 0.5, not loaded: counts in the minima only
+    st = film_statistics(law, cup, p, h)
+    a0, a1, a3 = area[0, 0], area[1, 2], area[3, 3]
+    assert st["h_min"] == 20e-9 and st["lambda_min"] == pytest.approx(0.5, rel=1e-15)
+    # the steps' minimum films are 40 and 20 nm
+    assert st["h_min_mean"] == pytest.approx(30e-9, rel=1e-15)
+    assert st["low_lambda_fraction"] == pytest.approx((a0 + a3) / (a0 + a1 + a3), rel=1e-14)
+    assert st["lambda_loaded_mean"] == pytest.approx((1 * a0 + 5 * a1 + 2 * a3)
+                                                     / (a0 + a1 + a3), rel=1e-14)
+    # nothing loaded: no loaded λ below the cut-off, the mean over the whole surface
+    st0 = film_statistics(law, cup, np.zeros_like(p), h)
+    assert st0["low_lambda_fraction"] == 0.0
+    lam = h / 40e-9
+    assert st0["lambda_loaded_mean"] == pytest.approx(
+        float(np.sum(lam * area) / (2 * area.sum())), rel=1e-14)
+    with pytest.raises(ValueError, match="film_statistics"):
+        film_statistics(law, cup, p[:, :3], h[:, :3])

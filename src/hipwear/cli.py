@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -27,6 +28,18 @@ def _fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+def _out_dir(out: Path, option: str = "-o") -> Path:
+    """``out`` as an output directory, created now (before any computing): a clean error when
+    it is a file or cannot be made."""
+    if out.exists() and not out.is_dir():
+        _fail(f"{option} {out}: exists and is not a directory; give a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        _fail(f"{option} {out}: cannot create the directory ({exc.strerror})")
+    return out
+
+
 def _load(config: Path | None, preset: str | None):
     from .config import ConfigError, load_scenario
     from .config import preset as preset_scenario
@@ -47,8 +60,11 @@ def verify(
 ) -> None:
     """Run the verification ladder (DESIGN §5) and print case, quantity, reference, value,
     relative error, tolerance and pass. Exit status 1 when any case fails."""
-    from .verification import rows_to_table, run_all
+    from .verification import case_names, rows_to_table, run_all
 
+    if select and not any(select in name for name in case_names()):
+        _fail(f"-k {select!r}: no verification case's name contains it; the cases: "
+              + ", ".join(case_names()))
     rows = run_all(select)
     if json_out:
         typer.echo(json.dumps([r.to_dict() for r in rows], indent=1, default=float))
@@ -81,7 +97,7 @@ def plot_gait_cmd(
 
     scenario = _load(config, preset)
     samples = gait_samples(scenario)
-    out.mkdir(parents=True, exist_ok=True)
+    _out_dir(out)
     path = out / "gait.png"
     plot_gait(samples, path)
     typer.echo(f"wrote {path}")
@@ -115,6 +131,7 @@ def cycle(
     from .simulation import first_cycle
 
     scenario = _load(config, preset)
+    _out_dir(out)
     model = build_model(scenario)
     s = model.samples
     prog, task = _progress_bar(s.n_steps, "cycle steps")
@@ -131,7 +148,6 @@ def cycle(
     except ConvergenceError as exc:
         _fail(str(exc), 3)
     ds = cycle_dataset(model, cyc)
-    out.mkdir(parents=True, exist_ok=True)
     path = write_dataset(ds, out / "cycle.nc")
     from .config import save_scenario
 
@@ -163,20 +179,24 @@ def run(
     """A wear simulation to the total cycles (Eq. 4–12): checkpoints after every update, then
     the result file (NetCDF), the scalar history (CSV) and Figs. 3, 4, 5–6 and 7."""
     from .config import save_scenario
+    from .runs import RUN_FIGURES, RUN_FILES, save_run_options
 
     scenario = _load(config, preset)
-    if (out / "checkpoint.npz").exists() and not overwrite:
+    if out.exists() and not out.is_dir():
+        _fail(f"-o {out}: exists and is not a directory; give a directory")
+    held = [name for name in RUN_FILES if (out / name).exists()]
+    if held and not overwrite:
         finished = (out / "result.nc").exists()
-        _fail(f"{out} already holds a {'finished' if finished else 'unfinished'} run; "
+        _fail(f"{out} already holds {'a finished' if finished else 'an unfinished'} run "
+              f"({', '.join(held)}); "
               + ("" if finished else f"continue it with `hipwear resume {out}`, or ")
               + "pass --overwrite to start again, or choose another -o directory")
-    out.mkdir(parents=True, exist_ok=True)
-    from .runs import RUN_FILES
-
-    for name in RUN_FILES:
+    _out_dir(out)
+    for name in RUN_FILES + RUN_FIGURES:
         if (out / name).exists():
             (out / name).unlink()
     save_scenario(scenario, out / "scenario.toml")
+    save_run_options(out, map_every=map_every)
     _execute(scenario, out, map_every=map_every, serial=serial)
 
 
@@ -199,7 +219,9 @@ def _execute(scenario, out: Path, state=None, map_every: int = 1, serial: bool =
 @app.command()
 def resume(
     run_dir: Path = typer.Argument(..., help="A run directory written by `hipwear run`."),
-    map_every: int = typer.Option(1, "--map-every", min=1),
+    map_every: int | None = typer.Option(None, "--map-every", min=1,
+                                         help="Store wear maps every N updates (default: "
+                                              "what the run was started with)."),
     serial: bool = typer.Option(False, "--serial",
                                 help="March a cycle's segments (numerics.cycle_segments) one "
                                      "after the other in this process (the same result)."),
@@ -209,9 +231,21 @@ def resume(
     from .simulation import CheckpointError, load_checkpoint
 
     cfg = run_dir / "scenario.toml"
+    if not run_dir.exists():
+        _fail(f"{run_dir}: no such directory")
     if not cfg.exists():
         _fail(f"{run_dir} is not a run directory (no scenario.toml)")
     scenario = _load(cfg, None)
+    from .runs import RunFileError, load_run_options
+
+    try:
+        started = load_run_options(run_dir).get("map_every", 1)
+    except RunFileError as exc:
+        _fail(str(exc))
+    if map_every is not None and map_every != started:
+        _fail(f"--map-every {map_every}: the run in {run_dir} was started with --map-every "
+              f"{started}; resume it with that value (or leave the option out)")
+    map_every = started
     ck = run_dir / "checkpoint.npz"
     if not ck.exists():
         typer.echo(f"{run_dir}: no checkpoint yet; starting from the beginning", err=True)
@@ -261,7 +295,7 @@ def study(
     from .studies import preworn_study
 
     base = _load(config, preset or (None if config else "quick"))
-    out.mkdir(parents=True, exist_ok=True)
+    _out_dir(out)
 
     def runner(sc, d):
         run_in_directory(sc, d, label=sc.name or "run", processes=not serial)
@@ -361,6 +395,7 @@ def sweep(
             vals = ", ".join(f"{k} = {v!r}" for k, v in c.values.items())
             typer.echo(f"  case {c.index}: {c.key or 'invalid'}  {vals}")
         return
+    _out_dir(out)
     prog, task = _sweep_progress(len(cases), "cases")
 
     def show(p) -> None:
@@ -428,6 +463,7 @@ def optimize(
     except ConfigError as exc:
         _fail(str(exc))
     target = trials or sp.trials
+    _out_dir(out)
     prog, task = _sweep_progress(target, "trials")
 
     def show(p) -> None:
@@ -446,8 +482,22 @@ def optimize(
         _fail("interrupted; the study is stored: run the same command again to continue", 130)
     except ImportError as exc:
         _fail(f"the storage needs a database driver that is not installed: {exc}")
+    except Exception as exc:
+        # a storage URL that SQLAlchemy cannot parse or open (its own exception types)
+        if type(exc).__module__.split(".")[0] != "sqlalchemy":
+            raise
+        _fail(f"--storage {storage or 'sqlite:///' + str(out / 'optuna.db')!r}: "
+              f"{str(exc).splitlines()[0]}")
     typer.echo(f"study {res.study.study_name!r} in {res.storage}: {len(res.study.trials)} "
                f"trials ({res.new_trials} new)")
+    failed = [t for t in res.study.trials if t.state == optuna.trial.TrialState.FAIL]
+    if failed:
+        errors = list(dict.fromkeys(t.user_attrs.get("error") or "(no message)"
+                                    for t in failed))
+        typer.echo(f"{len(failed)} of {len(res.study.trials)} trials failed (see trials.csv); "
+                   + "; ".join(e.splitlines()[0] for e in errors[:3])
+                   + (f"; and {len(errors) - 3} other errors" if len(errors) > 3 else ""),
+                   err=True)
     if res.best is None:
         typer.echo("no completed trial yet", err=True)
         raise typer.Exit(1)
@@ -477,24 +527,38 @@ def convergence(
 ) -> None:
     """Numerical convergence of the wear volume at the total cycles: one parameter varied at
     a time (mesh, steps per cycle, cycles per update); writes convergence.csv/json."""
+    from .config import ConfigError
     from .lubrication.ehl import ConvergenceError
     from .runs import run_in_directory
     from .studies import convergence_study
 
     def ints(text: str, name: str) -> tuple[int, ...]:
-        try:
-            return tuple(int(float(v)) for v in text.split(",") if v.strip())
-        except ValueError:
-            _fail(f"--{name} = {text!r}: expected comma-separated integers")
+        vals = []
+        for v in (v.strip() for v in text.split(",")):
+            if not v:
+                continue
+            try:
+                x = float(v)
+            except ValueError:
+                x = math.nan
+            if not (math.isfinite(x) and x == int(x)):
+                _fail(f"--{name} {text!r}: {v!r} is not an integer; expected comma-separated "
+                      "integers, e.g. 32,48,64")
+            vals.append(int(x))
+        return tuple(vals)
 
     base = _load(config, preset or (None if config else "quick"))
     plan = dict(grids=ints(grid, "grid"), steps=ints(steps, "steps"),
                 update_cycles=ints(update_cycles, "update-cycles"))
     if not any(plan.values()):
         _fail("give at least one of --grid, --steps, --update-cycles")
+    if out.exists() and not out.is_dir():
+        _fail(f"-o {out}: exists and is not a directory; give a directory")
     try:
         rows = convergence_study(base, out, lambda sc, d: run_in_directory(sc, d),
                                  log=typer.echo, **plan)
+    except ConfigError as exc:
+        _fail(str(exc))
     except ConvergenceError as exc:
         _fail(str(exc), 3)
     for r in rows:
@@ -514,7 +578,10 @@ def config_reference_cmd(
     if out is None:
         typer.echo(text, nl=False)
     else:
-        out.write_text(text)
+        try:
+            out.write_text(text, encoding="utf-8")
+        except OSError as exc:
+            _fail(f"-o {out}: cannot be written ({exc.strerror})")
         typer.echo(f"wrote {out}")
 
 
@@ -524,9 +591,13 @@ def write_config(
     out: Path = typer.Option(Path("scenario.toml"), "-o", "--out"),
 ) -> None:
     """Write a preset as a TOML file to start a scenario from."""
-    from .config import save_scenario
+    from .config import ConfigError, save_scenario
 
-    save_scenario(_load(None, preset), out)
+    scenario = _load(None, preset)
+    try:
+        save_scenario(scenario, out)
+    except ConfigError as exc:
+        _fail(str(exc))
     typer.echo(f"wrote {out}")
 
 

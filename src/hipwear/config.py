@@ -1013,17 +1013,38 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]) -> dict
     if not isinstance(overrides, Mapping):
         raise ConfigError(f"overrides = {_short(overrides)}: must be a mapping of dotted keys "
                           "to values")
+    # the plain dotted keys are merged as one table, so that keys of one table meet the
+    # merging rules together (radial_clearance with cup_radius is an error, as in a file)
+    # and a key inside a table that another override replaces by a value is an error
+    nested: dict[str, Any] = {}
+    owner: dict[tuple, str] = {}  # path of a value or table in ``nested`` -> the key that set it
+    indexed = []
     for key, value in overrides.items():
         if not isinstance(key, str):
             raise ConfigError(f"override key {key!r}: must be a string such as "
                               "'numerics.n_theta'")
         tokens = _split_key(key)
-        if not any(isinstance(t, int) for t in tokens):
-            nested: Any = value
-            for t in reversed(tokens):
-                nested = {t: nested}
-            data = _merge(data, nested)
+        if any(isinstance(t, int) for t in tokens):
+            indexed.append((key, tokens, value))
             continue
+        cur = nested
+        for depth, t in enumerate(tokens):
+            path = tuple(tokens[:depth + 1])
+            last = depth == len(tokens) - 1
+            if t in cur and (last or not isinstance(cur[t], dict) or path in owner):
+                other = owner.get(path) or next(k for p, k in owner.items()
+                                                if p[:len(path)] == path)
+                raise ConfigError(f"overrides {other!r} and {key!r}: one sets "
+                                  f"{'.'.join(map(str, path))!r} as a whole and the other "
+                                  "a key inside it; give one of them")
+            if last:
+                cur[t] = value
+                owner[path] = key
+            else:
+                cur = cur.setdefault(t, {})
+    if nested:
+        data = _merge(data, nested)
+    for key, tokens, value in indexed:
         data = copy.deepcopy(data)
         cur: Any = data
         for depth, t in enumerate(tokens[:-1]):

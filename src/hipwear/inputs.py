@@ -296,6 +296,12 @@ def read_gait_csv(path: str | Path) -> GaitTable:
     for c, name in enumerate(GAIT_COLUMNS[4:], start=4):
         _check_bound(values[:, c], lines, name, -MAX_ANGLE_DEG, MAX_ANGLE_DEG, what, path,
                      f"an angle in degrees with |value| <= {MAX_ANGLE_DEG:g}")
+    if not np.any(values[:, 1:4]):
+        raise ConfigError(
+            f"{what} file '{path}', columns 'load_x_N', 'load_y_N', 'load_z_N': every load is 0; "
+            "allowed: a gait that loads the joint (at least one load component > 0 N in "
+            "magnitude)"
+        )
     first, last = values[0, 1:], values[-1, 1:]
     scale = np.maximum(1.0, np.maximum(np.abs(first), np.abs(last)))
     closed = bool(np.all(np.abs(first - last) <= _CLOSE_RTOL * scale))

@@ -141,6 +141,13 @@ class FloatDist:
             return self.low + self.step * math.floor((self.high - self.low) / self.step / 2)
         return 0.5 * (self.low + self.high)
 
+    def ends(self) -> tuple[float, ...]:
+        """The extreme values a trial can draw (checked before anything runs)."""
+        if self.step:
+            return (self.low, self.low + self.step * math.floor((self.high - self.low)
+                                                                / self.step))
+        return (self.low, self.high)
+
 
 @dataclass(frozen=True)
 class IntDist:
@@ -155,6 +162,9 @@ class IntDist:
     def probe(self) -> int:
         return self.low + self.step * ((self.high - self.low) // self.step // 2)
 
+    def ends(self) -> tuple[int, ...]:
+        return (self.low, self.low + self.step * ((self.high - self.low) // self.step))
+
 
 @dataclass(frozen=True)
 class ChoiceDist:
@@ -165,6 +175,9 @@ class ChoiceDist:
 
     def probe(self) -> Any:
         return self.choices[0]
+
+    def ends(self) -> tuple:
+        return tuple(self.choices)
 
 
 Dist = FloatDist | IntDist | ChoiceDist
@@ -422,7 +435,28 @@ def optimize_spec_from_dict(data: Mapping[str, Any], base_dir: Path | None = Non
             what = f"the {fam!r} family at the middle of its space" if fam else \
                 "a design at the middle of the space"
             raise ConfigError(f"{where}: {what} is invalid: {exc}") from None
+        _check_ends(spec, fam, where)
     return spec
+
+
+def _check_ends(spec: OptimizeSpec, fam: str | None, where: str) -> None:
+    """Every end of every range (each choice) with the rest of the design at the middle:
+    a value that its own field rejects is an error now, not a failed trial later. (A value
+    that fails only with the middle of the others, naming another field, may be valid
+    elsewhere in the space: it is left to the trials.)"""
+    space = [(f"{fam}.{k}", f"bearing.cup_shape.{k}", d)
+             for k, d in (spec.family_space.get(fam, {}) if fam else {}).items()]
+    space += [(k, k, d) for k, d in spec.parameters.items()]
+    middle = _probe_params(spec, fam)
+    for name, field_key, dist in space:
+        for value in dist.ends():
+            try:
+                spec.scenario({**middle, name: value})
+            except ConfigError as exc:
+                if f"{field_key} =" in str(exc):
+                    kind = "a choice" if isinstance(dist, ChoiceDist) else "an end of the range"
+                    raise ConfigError(f"{where}: {name} = {value!r}, {kind} of the search "
+                                      f"space, is invalid: {exc}") from None
 
 
 def _flatten_space(ps: Mapping[str, Any]) -> dict[str, Any]:

@@ -205,6 +205,11 @@ def plot_wear_rate(datasets, labels, path: str | Path, title: str | None = None)
     return _save(fig, path)
 
 
+def _mc(mc: float) -> str:
+    """Millions of cycles to at most three decimals, without trailing zeros (0.025, 2)."""
+    return f"{mc:.3f}".rstrip("0").rstrip(".")
+
+
 def _section_index(values_deg: np.ndarray, target: float) -> int:
     return int(np.argmin(np.abs(values_deg - target)))
 
@@ -228,7 +233,7 @@ def plot_wear_maps(ds, path: str | Path, section_phi_deg: float = 135.0,
         cs = ax.contourf(p, t, field, levels=np.linspace(0, top, 21), cmap="magma_r")
         fig.colorbar(cs, ax=ax, label="linear wear (µm)")
         ax.axvline(section_phi_deg, color="k", ls="--", lw=0.8)
-        ax.set_title(f"{name} after {cycles[-1]:.2f} Mc (max {top:.3f} µm)")
+        ax.set_title(f"{name} after {_mc(cycles[-1])} Mc (max {top:.3f} µm)")
         ax.set_xlabel("φ (degree)")
         ax.set_ylabel("θ (degree)")
         if name == "head":
@@ -239,7 +244,7 @@ def plot_wear_maps(ds, path: str | Path, section_phi_deg: float = 135.0,
     for ax, field, t, j, name in ((axes[1][0], cup, th, jc, "cup"),
                                   (axes[1][1], head, thh, jh, "head")):
         for i in pick:
-            ax.plot(t, field[i][:, j], label=f"{cycles[i]:.2f} Mc")
+            ax.plot(t, field[i][:, j], label=f"{_mc(cycles[i])} Mc")
         ax.set_xlabel(f"θ (degree) on φ = {section_phi_deg:.0f}°")
         ax.set_ylabel(f"{name} linear wear (µm)")
         ax.grid(alpha=0.3)

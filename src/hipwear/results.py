@@ -51,8 +51,10 @@ def _grid_coords(grid) -> dict:
     return {
         "theta": ("theta", grid.theta, {"units": "rad", "long_name": "polar angle (cup frame)"}),
         "phi": ("phi", grid.phi, {"units": "rad", "long_name": "azimuth (cup frame)"}),
-        "theta_deg": ("theta", np.degrees(grid.theta), {"units": "degree"}),
-        "phi_deg": ("phi", np.degrees(grid.phi), {"units": "degree"}),
+        "theta_deg": ("theta", np.degrees(grid.theta),
+                      {"units": "degree", "long_name": "polar angle (cup frame)"}),
+        "phi_deg": ("phi", np.degrees(grid.phi),
+                    {"units": "degree", "long_name": "azimuth (cup frame)"}),
     }
 
 
@@ -108,6 +110,12 @@ def cycle_dataset(model, cycle, field_steps: list[int] | None = None) -> xr.Data
     return ds
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(path: str | Path, write) -> Path:
     """Call ``write(tmp_path)`` on a temporary file beside ``path``, flush it to disk and move
     it over ``path`` with ``os.replace``: a crash never leaves a half-written ``path``."""
@@ -115,6 +123,8 @@ def atomic_write(path: str | Path, write) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    # mkstemp makes the file private (0600); give it the mode a plain open() would
+    os.chmod(tmp, 0o666 & ~_umask())
     try:
         write(tmp)
         with open(tmp, "rb+") as fh:
@@ -138,6 +148,21 @@ def read_dataset(path: str | Path) -> xr.Dataset:
         return ds.load()
 
 
+# the per-update columns that only a lubricated run has
+_LUBRICATED_ONLY = ("h_min", "h_min_mean", "lambda_min", "lambda_loaded_mean",
+                    "low_lambda_fraction", "cycles_to_periodic", "steps_solved")
+
+# (key, units, long name) of the first and last cycle's per-step fields (Fig. 7) and their
+# medial–lateral section means (Fig. 9)
+_STEP_FIELDS = (("cup_step_volume", "m3", "cup wear volume of the step (Eq. 9)"),
+                ("head_step_volume", "m3", "head wear volume of the step (Eq. 9)"),
+                ("h_min", "m", "minimum film of the step"),
+                ("p_max", "Pa", "maximum pressure of the step"))
+_SECTION_FIELDS = (("ml_pressure_mean", "Pa", "cycle-averaged pressure on the medial–lateral "
+                    "section"),
+                   ("ml_film_mean", "m", "cycle-averaged film on the medial–lateral section"))
+
+
 def simulation_dataset(model, state, cup_sampler=None) -> xr.Dataset:
     """The dataset of a wear run (DESIGN §3.8, issue 'results'): cumulative volumes, rates,
     depth maps of cup and head, per-update film statistics, the first and last cycle's per-step
@@ -152,38 +177,60 @@ def simulation_dataset(model, state, cup_sampler=None) -> xr.Dataset:
         return np.array([r.get(key, default) for r in recs], dtype=float)
 
     cyc_end = col("cycles_end")
-    n_cyc = col("update_cycles")
+
+    def per_update(key, units, long_name, values=None):
+        return ("update", col(key) if values is None else values,
+                {"units": units, "long_name": long_name})
+
     data = {
-        "cycles": ("update", cyc_end, {"units": "1", "long_name": "cycles done after the update"}),
-        "update_cycles": ("update", n_cyc, {"units": "1"}),
-        "cup_volume": ("update", col("cup_volume"), {"units": "m3"}),
-        "head_volume": ("update", col("head_volume"), {"units": "m3"}),
-        "total_volume": ("update", col("cup_volume") + col("head_volume"), {"units": "m3"}),
-        "cup_rate": ("update", col("cup_rate"), {"units": "m3", "long_name":
-                                                 "cup wear per cycle during the update"}),
-        "head_rate": ("update", col("head_rate"), {"units": "m3"}),
-        "total_rate": ("update", col("cup_rate") + col("head_rate"), {"units": "m3"}),
-        "cup_max_depth": ("update", col("cup_max_depth"), {"units": "m"}),
-        "head_max_depth": ("update", col("head_max_depth"), {"units": "m"}),
-        "p_max": ("update", col("p_max"), {"units": "Pa"}),
-        "h_min": ("update", col("h_min"), {"units": "m"}),
-        "h_min_mean": ("update", col("h_min_mean"),
-                       {"units": "m", "long_name": "cycle mean of the step minimum film"}),
-        "low_lambda_fraction": ("update", col("low_lambda_fraction"), {"units": "1",
-                                "long_name": "cycle mean loaded area fraction with λ < cutoff"}),
-        "cycles_to_periodic": ("update", col("cycles_to_periodic")),
-        "steps_solved": ("update", col("steps_solved"), {
-            "long_name": "time steps solved for the update's periodic cycle, all cycles"}),
-        "update_seconds": ("update", col("seconds"), {"units": "s"}),
+        "cycles": per_update("cycles_end", "1", "cycles done after the update", cyc_end),
+        "update_cycles": per_update("update_cycles", "1", "cycles in the update (Eq. 10)"),
+        "cup_volume": per_update("cup_volume", "m3", "cumulative cup wear volume (Eq. 11)"),
+        "head_volume": per_update("head_volume", "m3", "cumulative head wear volume (Eq. 12)"),
+        "total_volume": per_update("", "m3", "cumulative wear volume of cup and head",
+                                   col("cup_volume") + col("head_volume")),
+        "cup_rate": per_update("cup_rate", "m3/cycle", "cup wear per cycle during the update "
+                               "(Eq. 9)"),
+        "head_rate": per_update("head_rate", "m3/cycle", "head wear per cycle during the "
+                                "update (Eq. 9)"),
+        "total_rate": per_update("", "m3/cycle", "cup and head wear per cycle during the update",
+                                 col("cup_rate") + col("head_rate")),
+        "cup_max_depth": per_update("cup_max_depth", "m", "maximum cup linear wear"),
+        "head_max_depth": per_update("head_max_depth", "m", "maximum head linear wear"),
+        "p_max": per_update("p_max", "Pa", "maximum pressure over the update's cycle"),
+        "h_min": per_update("h_min", "m", "minimum film over the update's cycle"),
+        "h_min_mean": per_update("h_min_mean", "m", "cycle mean of the step minimum film"),
+        "lambda_min": per_update("lambda_min", "1", "minimum film parameter λ = h/R_a over the "
+                                 "update's cycle (Eq. 4)"),
+        "lambda_loaded_mean": per_update("lambda_loaded_mean", "1", "film parameter λ = h/R_a "
+                                         "averaged over the loaded area and the cycle's steps"),
+        "low_lambda_fraction": per_update("low_lambda_fraction", "1", "cycle mean loaded area "
+                                          "fraction with λ < cutoff"),
+        "cycles_to_periodic": per_update("cycles_to_periodic", "1", "cycles marched until the "
+                                         "cycle was periodic"),
+        "steps_solved": per_update("steps_solved", "1", "time steps solved for the update's "
+                                   "periodic cycle, all cycles"),
+        "update_seconds": per_update("seconds", "s", "wall time of the update"),
     }
-    coords = {"update": ("update", upd), **_grid_coords(grid),
-              "theta_head": ("theta_head", head.theta, {"units": "rad"}),
-              "phi_head": ("phi_head", head.phi, {"units": "rad"}),
-              "theta_head_deg": ("theta_head", np.degrees(head.theta), {"units": "degree"}),
-              "phi_head_deg": ("phi_head", np.degrees(head.phi), {"units": "degree"})}
+    if not any("h_min" in r for r in recs):
+        # a dry run has no film: its lubricated-only columns are left out, not NaN
+        for key in _LUBRICATED_ONLY:
+            del data[key]
+    coords = {"update": ("update", upd, {"units": "1", "long_name": "wear update"}),
+              **_grid_coords(grid),
+              "theta_head": ("theta_head", head.theta,
+                             {"units": "rad", "long_name": "polar angle (head frame)"}),
+              "phi_head": ("phi_head", head.phi,
+                           {"units": "rad", "long_name": "azimuth (head frame)"}),
+              "theta_head_deg": ("theta_head", np.degrees(head.theta),
+                                 {"units": "degree", "long_name": "polar angle (head frame)"}),
+              "phi_head_deg": ("phi_head", np.degrees(head.phi),
+                               {"units": "degree", "long_name": "azimuth (head frame)"})}
     if state.map_updates:
-        coords["map_update"] = ("map_update", np.array(state.map_updates))
-        coords["map_cycles"] = ("map_update", cyc_end[np.array(state.map_updates) - 1])
+        coords["map_update"] = ("map_update", np.array(state.map_updates),
+                                {"units": "1", "long_name": "update after which a map was kept"})
+        coords["map_cycles"] = ("map_update", cyc_end[np.array(state.map_updates) - 1],
+                                {"units": "1", "long_name": "cycles done at the map"})
         data["cup_depth"] = (("map_update", "theta", "phi"), np.stack(state.maps_cup),
                              {"units": "m", "long_name": "cup linear wear (cup mesh)"})
         data["head_depth"] = (("map_update", "theta_head", "phi_head"),
@@ -197,22 +244,27 @@ def simulation_dataset(model, state, cup_sampler=None) -> xr.Dataset:
         c = getattr(state, f"{tag}_cycle")
         if not c:
             continue
-        coords["step_time"] = ("step", np.asarray(c["time"]), {"units": "s"})
-        for key in ("cup_step_volume", "head_step_volume", "h_min", "p_max"):
+        coords["step_time"] = ("step", np.asarray(c["time"]),
+                               {"units": "s", "long_name": "time of the step in the cycle"})
+        for key, unit, name in _STEP_FIELDS:
             if key in c:
-                unit = {"h_min": "m", "p_max": "Pa"}.get(key, "m3")
-                data[f"{tag}_cycle_{key}"] = ("step", np.asarray(c[key]), {"units": unit})
-        for key in ("ml_pressure_mean", "ml_film_mean"):
+                data[f"{tag}_cycle_{key}"] = ("step", np.asarray(c[key]), {
+                    "units": unit, "long_name": f"{name}, {tag} cycle"})
+        for key, unit, name in _SECTION_FIELDS:
             if key in c:
-                unit = "Pa" if "pressure" in key else "m"
-                data[f"{tag}_cycle_{key}"] = ("phi", np.asarray(c[key]), {"units": unit})
+                data[f"{tag}_cycle_{key}"] = ("phi", np.asarray(c[key]), {
+                    "units": unit, "long_name": f"{name}, {tag} cycle (Fig. 9)"})
         if "peak_steps" in c:
-            coords["peak"] = ("peak", np.arange(len(c["peak_steps"])))
-            data[f"{tag}_cycle_peak_step"] = ("peak", np.asarray(c["peak_steps"]))
-            for key, unit in (("peak_pressure", "Pa"), ("peak_film", "m")):
+            coords["peak"] = ("peak", np.arange(len(c["peak_steps"])),
+                              {"units": "1", "long_name": "load peak of the cycle"})
+            data[f"{tag}_cycle_peak_step"] = ("peak", np.asarray(c["peak_steps"]), {
+                "units": "1", "long_name": f"step of the load peak, {tag} cycle"})
+            for key, unit, name in (("peak_pressure", "Pa", "pressure at the load peak"),
+                                    ("peak_film", "m", "film at the load peak")):
                 if key in c:
-                    data[f"{tag}_cycle_{key}"] = (("peak", "theta", "phi"),
-                                                  np.asarray(c[key]), {"units": unit})
+                    data[f"{tag}_cycle_{key}"] = (("peak", "theta", "phi"), np.asarray(c[key]),
+                                                  {"units": unit,
+                                                   "long_name": f"{name}, {tag} cycle"})
     sc = model.scenario
     return xr.Dataset(data, coords=coords, attrs={
         "title": "hipwear wear simulation",
@@ -223,9 +275,18 @@ def simulation_dataset(model, state, cup_sampler=None) -> xr.Dataset:
             (sc.wear.wear_coefficient if sc.wear.mode == "lubricated"
              else sc.wear.dry_wear_coefficient) * sc.numerics.total_cycles),
         "note": "lubricated results depend on k_w x cycles only",
+        # the updates' wall time, summed over every session of the run (a resumed run
+        # adds its own); the file's writing time beside it
         "run_seconds": float(state.seconds),
+        "date_created": _utc_now(),
         "finished": int(state.updates_done == len(sc.numerics.update_cycles)),
     })
+
+
+def _utc_now() -> str:
+    import datetime
+
+    return datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def history_csv(ds: xr.Dataset) -> str:

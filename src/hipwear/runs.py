@@ -7,6 +7,7 @@ The file side of :mod:`hipwear.simulation` (which stays free of files): used by
     checkpoint.npz   the state after the last finished update (atomic)
     result.nc        the result dataset (NetCDF4), written when the run finishes
     history.csv      the scalar history per update
+    run.json         the options the run was started with (``hipwear run --map-every``)
     fig*.png         Figs. 3, 4, 5–6 and 7 of the run
 """
 
@@ -16,9 +17,46 @@ from pathlib import Path
 
 from .config import Scenario, scenario_hash
 
-__all__ = ["RUN_FILES", "run_in_directory", "finish_run"]
+__all__ = ["RUN_FIGURES", "RUN_FILES", "finish_run", "load_run_options", "run_in_directory",
+           "RunFileError", "save_run_options"]
 
-RUN_FILES = ("scenario.toml", "checkpoint.npz", "result.nc", "history.csv")
+RUN_FILES = ("scenario.toml", "checkpoint.npz", "result.nc", "history.csv", "run.json")
+RUN_FIGURES = ("fig3_volumes.png", "fig4_wear_rate.png", "fig5_wear_maps.png",
+               "fig7_step_wear.png")
+
+
+def save_run_options(out: Path, **options) -> None:
+    """Write the options a run was started with to ``out/run.json`` (read by resume)."""
+    import json
+
+    from .results import atomic_write
+
+    text = json.dumps(options, sort_keys=True) + "\n"
+    atomic_write(Path(out) / "run.json", lambda tmp: Path(tmp).write_text(text))
+
+
+def load_run_options(out: Path) -> dict:
+    """The options of ``out/run.json``; {} for a run written before the file existed."""
+    import json
+
+    path = Path(out) / "run.json"
+    if not path.exists():
+        return {}
+    try:
+        options = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise RunFileError(f"{path}: unreadable ({exc}); delete it to resume with the "
+                           f"defaults") from exc
+    if not isinstance(options, dict):
+        raise RunFileError(f"{path}: expected a JSON object, got {type(options).__name__}")
+    m = options.get("map_every", 1)
+    if isinstance(m, bool) or not isinstance(m, int) or m < 1:
+        raise RunFileError(f"{path}: map_every = {m!r}: must be an integer ≥ 1")
+    return options
+
+
+class RunFileError(ValueError):
+    """A run directory's own file is damaged."""
 
 
 def finish_run(model, sim, state, out: Path) -> Path:
@@ -30,11 +68,11 @@ def finish_run(model, sim, state, out: Path) -> Path:
     path = write_dataset(ds, out / "result.nc")
     (out / "history.csv").write_text(history_csv(ds))
     label = model.scenario.name or "run"
-    plot_volumes([ds], [label], out / "fig3_volumes.png")
-    plot_wear_rate([ds], [label], out / "fig4_wear_rate.png")
-    plot_wear_maps(ds, out / "fig5_wear_maps.png",
+    plot_volumes([ds], [label], out / RUN_FIGURES[0])
+    plot_wear_rate([ds], [label], out / RUN_FIGURES[1])
+    plot_wear_maps(ds, out / RUN_FIGURES[2],
                    section_phi_deg=90.0 + model.scenario.bearing.inclination_deg)
-    plot_step_wear(ds, out / "fig7_step_wear.png")
+    plot_step_wear(ds, out / RUN_FIGURES[3])
     return path
 
 

@@ -61,6 +61,13 @@ def _default(info) -> str:
     return f'"{v}"' if isinstance(v, str) else str(v)
 
 
+def _default_count(info) -> str:
+    if info.is_required():
+        return "required"
+    v = info.get_default(call_default_factory=True)
+    return f"{len(v)} table{'s' if len(v) != 1 else ''}"
+
+
 def _models_in(ann) -> list[type[BaseModel]]:
     out = []
     for a in typing.get_args(ann) or (ann,):
@@ -73,8 +80,10 @@ def _models_in(ann) -> list[type[BaseModel]]:
     return out
 
 
-def _section(model: type[BaseModel], path: str, lines: list[str]) -> None:
+def _section(model: type[BaseModel], path: str, lines: list[str], note: str = "") -> None:
     doc = inspect.cleandoc(model.__doc__ or "").split("\n\n")[0].replace("\n", " ")
+    if note:
+        doc += " " + note
     kind = model.model_fields.get("kind")
     title = path or "(top level)"
     if kind is not None and kind.default is not None:
@@ -87,16 +96,26 @@ def _section(model: type[BaseModel], path: str, lines: list[str]) -> None:
         extra = info.json_schema_extra or {}
         unit = extra.get("unit", "") if isinstance(extra, dict) else ""
         if subs:
-            nested.append((name, subs))
-            lines.append(f"| `{name}` | section | | | see below |")
+            is_list = typing.get_origin(info.annotation) is tuple
+            note = (f"The key takes {info.description}." if is_list and info.description
+                    else "")
+            nested.append((name, subs, note))
+            if is_list:
+                # a list of tables: written [[path.name]], one table per entry
+                full = f"{path}.{name}" if path else name
+                limit = _constraints(info).replace("characters", "tables")
+                lines.append(f"| `{name}` | list of `[[{full}]]` tables | {_default_count(info)} "
+                             f"| | {limit + '; ' if limit else ''}see below |")
+            else:
+                lines.append(f"| `{name}` | section | | | see below |")
             continue
         allowed = ("true or false" if _type_name(info.annotation) == "boolean"
                    else _constraints(info))
         lines.append(f"| `{name}` | {_type_name(info.annotation)} | {_default(info)} | {unit} "
                      f"| {allowed} |")
-    for name, subs in nested:
+    for name, subs, note in nested:
         for sub in subs:
-            _section(sub, f"{path}.{name}" if path else name, lines)
+            _section(sub, f"{path}.{name}" if path else name, lines, note)
 
 
 def config_reference() -> str:

@@ -451,17 +451,8 @@ class Simulation:
             "final": k + 1 == self.n_updates,
         }
         if h is not None:
-            loaded = p > 0
-            lam = h / self.law.roughness
-            area = m.grid.cell_areas()[None]
-            a_loaded = float(np.sum(np.broadcast_to(area, p.shape)[loaded]))
-            low = loaded & (lam < self.law.lambda_cutoff)
             rec.update({
-                "h_min": float(h.min()),
-                "h_min_mean": float(h.reshape(len(h), -1).min(axis=1).mean()),
-                "low_lambda_fraction": float(np.sum(np.broadcast_to(area, p.shape)[low]))
-                / max(a_loaded, 1e-300),
-                "lambda_min": float(lam.min()),
+                **wear_mod.film_statistics(self.law, m.grid, p, h),
                 "cycles_to_periodic": int(cyc.cycles),
                 # steps solved over those cycles (a re-run that joins the cycle before
                 # solves only its first steps; lubrication.cycle)

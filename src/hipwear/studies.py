@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -240,17 +241,24 @@ def convergence_study(base: Scenario, out: Path, runner: Callable[[Scenario, Pat
 
     Returns rows ``{parameter, value, total_volume, cup_volume, head_volume,
     change_to_finer}``; also written to ``convergence.json`` and ``convergence.csv``."""
-    from .config import override_scenario
+    from .config import ConfigError, override_scenario
 
-    out.mkdir(parents=True, exist_ok=True)
-    plan = [("grid", int(v), {"numerics.n_theta": int(v), "numerics.n_phi": int(v)})
-            for v in grids]
-    plan += [("steps_per_cycle", int(v), {"numerics.steps_per_cycle": int(v)}) for v in steps]
-    plan += [("cycles_per_update", int(v), {"numerics.cycles_per_update": int(v)})
+    plan = [("grid", v, {"numerics.n_theta": v, "numerics.n_phi": v}) for v in grids]
+    plan += [("steps_per_cycle", v, {"numerics.steps_per_cycle": v}) for v in steps]
+    plan += [("cycles_per_update", v, {"numerics.cycles_per_update": v})
              for v in update_cycles]
-    rows = []
+    # every scenario of the plan is validated before the first run (ConfigError otherwise)
+    cases = []
     for name, value, over in plan:
-        sc = override_scenario(base, over)
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            raise ConfigError(f"convergence {name} = {value!r}: must be an integer")
+        try:
+            cases.append((name, int(value), override_scenario(base, over)))
+        except ConfigError as exc:
+            raise ConfigError(f"convergence {name} = {value!r}: {exc}") from None
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for name, value, sc in cases:
         log(f"{name} = {value}")
         res = execute_run(sc, out / f"{name}_{value}", f"{name}={value}", runner)
         m = res.metrics

@@ -61,6 +61,7 @@ __all__ = [
     "cycle_wear",
     "apply_update",
     "volume",
+    "film_statistics",
     "to_mm3",
     "to_um",
     "to_mm3_per_mc",
@@ -581,6 +582,43 @@ def volume(grid: SphereGrid, depth: np.ndarray) -> float:
     if d.shape != grid.shape:
         raise ValueError(f"volume: depth shape {d.shape}; expected the grid's {grid.shape}")
     return float(np.sum(d * grid.cell_areas()))
+
+
+def film_statistics(law: WearLaw, grid: SphereGrid, p: np.ndarray, h: np.ndarray) -> dict:
+    """Film and λ statistics of a cycle (the result file's per-update columns).
+
+    ``p``, ``h``: the cycle's pressure (Pa) and film (m), shape (steps, nθ, nφ) on ``grid``.
+    λ = h / R_a (Eq. 4). "Loaded" cells are those with p > 0, weighted by their exact areas
+    (Eq. 11) and summed over the steps: ``low_lambda_fraction`` is the loaded area with λ
+    below ``law.lambda_cutoff`` over all loaded area, ``lambda_loaded_mean`` the
+    area-weighted mean λ of the loaded area (where nothing is loaded: 0 and the mean over
+    the whole surface). ``h_min``
+    and ``lambda_min`` are over every cell and step, ``h_min_mean`` is the steps' mean of
+    their minimum film.
+    """
+    p = np.asarray(p, dtype=float)
+    h = np.asarray(h, dtype=float)
+    if p.shape != h.shape or p.ndim != 3 or p.shape[1:] != grid.shape:
+        raise ValueError(f"film_statistics: p {p.shape} and h {h.shape} must both be "
+                         f"(steps, {grid.shape[0]}, {grid.shape[1]})")
+    loaded = p > 0
+    lam = h / law.roughness
+    area = np.broadcast_to(grid.cell_areas()[None], p.shape)
+    a_loaded = float(np.sum(area[loaded]))
+    low = loaded & (lam < law.lambda_cutoff)
+    if a_loaded > 0:
+        low_fraction = float(np.sum(area[low])) / a_loaded
+        lam_mean = float(np.sum((lam * area)[loaded])) / a_loaded
+    else:  # nothing loaded (no lubricated cycle carries its load so): the whole surface
+        low_fraction = 0.0
+        lam_mean = float(np.sum(lam * area)) / float(np.sum(area))
+    return {
+        "h_min": float(h.min()),
+        "h_min_mean": float(h.reshape(len(h), -1).min(axis=1).mean()),
+        "low_lambda_fraction": low_fraction,
+        "lambda_min": float(lam.min()),
+        "lambda_loaded_mean": lam_mean,
+    }
 
 
 # --------------------------------------------------------------------------------------

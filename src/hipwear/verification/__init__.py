@@ -13,7 +13,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
-__all__ = ["Row", "CASES", "register", "run_all", "rows_to_table"]
+__all__ = ["Row", "CASES", "case_names", "register", "run_all", "rows_to_table"]
 
 
 @dataclass(frozen=True)
@@ -90,6 +90,14 @@ def _load_cases() -> None:
             continue  # already imported (and registered) directly
         if importlib.util.find_spec(full) is not None:
             importlib.import_module(full)
+
+
+def case_names() -> list[str]:
+    """The registered case names, in the ladder's order."""
+    _load_cases()
+    order = {f"{__name__}.{m}": k for k, m in enumerate(CASE_MODULES)}
+    return [name for name, fn in sorted(CASES, key=lambda c: order.get(c[1].__module__,
+                                                                      len(order)))]
 
 
 def run_all(select: str | None = None) -> list[Row]:
