@@ -239,13 +239,16 @@ def resume(
     from .runs import RunFileError, load_run_options
 
     try:
-        started = load_run_options(run_dir).get("map_every", 1)
+        started = load_run_options(run_dir).get("map_every")
     except RunFileError as exc:
         _fail(str(exc))
-    if map_every is not None and map_every != started:
+    if started is None:  # a run directory older than run.json, or a study's run: as given
+        map_every = map_every or 1
+    elif map_every is not None and map_every != started:
         _fail(f"--map-every {map_every}: the run in {run_dir} was started with --map-every "
               f"{started}; resume it with that value (or leave the option out)")
-    map_every = started
+    else:
+        map_every = started
     ck = run_dir / "checkpoint.npz"
     if not ck.exists():
         typer.echo(f"{run_dir}: no checkpoint yet; starting from the beginning", err=True)

@@ -388,7 +388,8 @@ _KT_COLUMN = 1e-6
 
 
 def layered_frf(k, layers) -> np.ndarray:
-    """ũ/p̃(k) (m/Pa) of bonded elastic layers on a rigid base under a normal pressure mode.
+    """ũ/p̃(k) (m/Pa) of bonded elastic layers on a rigid base under a normal pressure mode
+    (the layered kernel of Eq. 17).
 
     ``layers`` (sequence of :class:`ElasticLayer`) go from the loaded surface down; interfaces
     are bonded, the last layer is bonded to a rigid base, the surface traction is a frictionless
@@ -580,7 +581,8 @@ def _layered_cup_correction(model: LayeredModel, n_theta: int, n_phi: int, ds_t:
 
 def influence_coefficients(model: HalfSpaceModel | LayeredModel, n_theta: int, n_phi: int,
                            ds_theta: float, ds_phi: float) -> np.ndarray:
-    """Influence coefficients K[di + n_θ − 1, dj + n_φ − 1] (m/Pa) of a flat uniform grid.
+    """Influence coefficients K[di + n_θ − 1, dj + n_φ − 1] (m/Pa) of a flat uniform grid
+    (Eq. 17's kernel, taken at a mean latitude).
 
     K[di, dj] is the total deflection (both bodies, positive opening the film) at the centre of
     the cell offset by (di Δs_θ, dj Δs_φ) from a cell carrying unit pressure; di ∈ [−(n_θ−1),
@@ -639,7 +641,8 @@ def _default_threads(n_theta: int, n_phi: int, backend: str) -> int:
 
 
 class DeformationOperator:
-    """The DC-FFT deformation operator δ = K * p of one (model, grid); built once, applied often.
+    """The DC-FFT deformation operator δ = K * p (Eq. 17) of one (model, grid); built once,
+    applied often.
 
     Holds the real-space influence coefficients (:attr:`kernel`, read-only, indexed
     [di + n_θ − 1, dj + n_φ − 1]), the cached kernel spectrum and preallocated work arrays.

@@ -83,6 +83,7 @@ class SphereShape:
     kind = "sphere"
 
     def departure(self, theta: np.ndarray, phi: np.ndarray, cup_radius: float) -> np.ndarray:
+        """Zero everywhere: the spherical cup of radius ``cup_radius`` is the reference."""
         _check_radius(cup_radius)
         return np.zeros(np.broadcast_shapes(np.shape(theta), np.shape(phi)))
 
@@ -110,6 +111,7 @@ class GaussianShape:
         _real("GaussianShape", "phi0", self.phi0)
 
     def departure(self, theta: np.ndarray, phi: np.ndarray, cup_radius: float) -> np.ndarray:
+        """Eq. 3: ``d exp(−½[(φ−φ₀)² + (θ−θ₀)²]/σ²)`` (m, positive = deeper)."""
         _check_radius(cup_radius)
         th = np.asarray(theta, dtype=float)
         ph = np.asarray(phi, dtype=float)
@@ -151,6 +153,7 @@ class AlparabolaShape:
         return -2.0 * qc / (qb + np.sqrt(qb * qb - 4.0 * qa * qc))
 
     def departure(self, theta: np.ndarray, phi: np.ndarray, cup_radius: float) -> np.ndarray:
+        """Eq. 2: the Alparabola cup's radius along (θ, φ) less ``cup_radius`` (m)."""
         return self.radius_along(theta, phi, cup_radius) - float(cup_radius)
 
 
@@ -172,6 +175,7 @@ class EllipsoidShape:
             _positive("EllipsoidShape", name, getattr(self, name))
 
     def departure(self, theta: np.ndarray, phi: np.ndarray, cup_radius: float) -> np.ndarray:
+        """The ellipsoid's radius along the normal at (θ, φ) less ``cup_radius`` (m)."""
         rc = _check_radius(cup_radius)
         nx, ny, nz = _normal(theta, phi)
         s = (nx / self.ax) ** 2 + (ny / self.ay) ** 2 + (nz / self.az) ** 2
@@ -199,6 +203,7 @@ class ConchoidShape:
             )
 
     def departure(self, theta: np.ndarray, phi: np.ndarray, cup_radius: float) -> np.ndarray:
+        """Eq. 1: the conchoid r = a + b cos ψ less ``cup_radius`` (m; cos ψ = n_y)."""
         rc = _check_radius(cup_radius)
         _, ny, _ = _normal(theta, phi)
         return self.a + self.b * ny - rc
@@ -242,6 +247,7 @@ class MeasuredShape:
         )
 
     def departure(self, theta: np.ndarray, phi: np.ndarray, cup_radius: float) -> np.ndarray:
+        """The measured map interpolated at (θ, φ), clipped to its grid (m)."""
         _check_radius(cup_radius)
         th, ph = np.broadcast_arrays(np.asarray(theta, dtype=float), np.asarray(phi, dtype=float))
         pts = np.stack([np.clip(th, self.theta[0], self.theta[-1]),

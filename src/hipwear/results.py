@@ -185,8 +185,8 @@ def simulation_dataset(model, state, cup_sampler=None) -> xr.Dataset:
     data = {
         "cycles": per_update("cycles_end", "1", "cycles done after the update", cyc_end),
         "update_cycles": per_update("update_cycles", "1", "cycles in the update (Eq. 10)"),
-        "cup_volume": per_update("cup_volume", "m3", "cumulative cup wear volume (Eq. 11)"),
-        "head_volume": per_update("head_volume", "m3", "cumulative head wear volume (Eq. 12)"),
+        "cup_volume": per_update("cup_volume", "m3", "cumulative cup wear volume (Eq. 11–12)"),
+        "head_volume": per_update("head_volume", "m3", "cumulative head wear volume (Eq. 11–12)"),
         "total_volume": per_update("", "m3", "cumulative wear volume of cup and head",
                                    col("cup_volume") + col("head_volume")),
         "cup_rate": per_update("cup_rate", "m3/cycle", "cup wear per cycle during the update "

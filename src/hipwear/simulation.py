@@ -401,7 +401,9 @@ class Simulation:
         return _DryCycle(p, e, np.array([x.load_residual for x in sols])), p, None
 
     def step(self, state: SimulationState) -> SimulationState:
-        """Run update ``state.updates_done`` and return the new state."""
+        """Run update ``state.updates_done`` and return the new state: one periodic cycle,
+        its wear (Eq. 6, 9) times the update's cycles added to both surfaces (Eq. 10), the
+        volumes (Eq. 11–12)."""
         t0 = time.perf_counter()
         k = state.updates_done
         if k >= self.n_updates:

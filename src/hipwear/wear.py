@@ -177,7 +177,7 @@ class WearLaw:
         return out
 
     def rate(self, p: np.ndarray, speed: np.ndarray, h: np.ndarray) -> np.ndarray:
-        """Linear wear rate ``k_w p |v| (R_a/h)^a`` (m/s) where λ < λ_cut, else 0 (Eq. 4).
+        """Linear wear rate ``k_w p |v| (R_a/h)^a`` (m/s) where λ < λ_cut, else 0 (Eq. 4–5).
 
         ``p`` (Pa) >= 0, ``speed`` (m/s) >= 0, ``h`` (m) > 0, broadcast together.
         """
@@ -274,7 +274,8 @@ def _interpolation_matrix(index: np.ndarray, weight: np.ndarray, shape: tuple[in
 
 @dataclass(frozen=True, eq=False)
 class HeadSampler:
-    """Cup-mesh fields at the head cells' current places, every step of a gait (built once).
+    """Cup-mesh fields at the head cells' current places, every step of a gait (built once):
+    the head's wear of Eq. 6 is the cup-mesh rate read where each head point is.
 
     At step ``k`` the head cell ``X`` sits at ``Q(t_k) X`` in the cup frame. Samples are kept
     only for head cells inside the cup hemisphere at their step (about half of them); the

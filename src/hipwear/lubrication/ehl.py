@@ -582,6 +582,8 @@ class EHLSolver:
         return self.grid.radius * np.sqrt(np.sum(v * v, axis=0))
 
     def film(self, inp: StepInput, p: np.ndarray, e: np.ndarray):
+        """Film h = h_static − e·n + δ(p) (Eq. 16; δ of Eq. 17) and δ, at pressure ``p``
+        and eccentricity ``e``."""
         d = self.deform(p)
         h = inp.h_static - self._along_normals(e) + d
         return h, d
@@ -667,7 +669,9 @@ class EHLSolver:
         reuse_preconditioner: bool = True,
         slot: int | None = None,
     ) -> StepSolution:
-        """Solve one step from the initial guess ``(p0, e0)``.
+        """Solve one step from the initial guess ``(p0, e0)``: the Reynolds equation (Eq. 13)
+        with the film of Eq. 16 (deformation Eq. 17, Cross viscosity Eq. 14–15) and the load
+        balance ∫ p n dA = W (Eq. 18–19) as three rows of the Newton system.
 
         ``dry=True`` drops the Reynolds branch: a dry elastic contact with the gap held at
         ``h ≥ h_b`` (the dry-contact limit and the Archard baseline). ``slot`` (the step's

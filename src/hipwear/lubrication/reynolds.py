@@ -192,7 +192,8 @@ def residual(
     dt: float,
     scheme: int = 2,
 ) -> np.ndarray:
-    """Discrete Reynolds residual ``L_i`` (m³/s) of every cell; ``eps = h³/η``.
+    """Discrete Reynolds residual ``L_i`` (m³/s) of every cell (Eq. 13, conservative
+    finite volumes on the sphere); ``eps = h³/η``.
 
     Computed by the compiled :func:`.kernels.residual`, which equals :func:`residual_plain`
     (the definition, in numpy) bit for bit."""
@@ -479,8 +480,8 @@ def jacobians(
     dt: float,
     scheme: int = 2,
 ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-    """Sparse ``A = ∂L/∂p`` (at fixed film) and ``B = ∂L/∂h`` (CSR), from
-    :func:`jacobian_stencils`."""
+    """Sparse ``A = ∂L/∂p`` (at fixed film) and ``B = ∂L/∂h`` (CSR) of the Reynolds
+    residual (Eq. 13), from :func:`jacobian_stencils`."""
     a, b = jacobian_stencils(geom, p, h, eps, deps_dh, u_theta, u_phi, dt, scheme)
     offs_b = OFFSETS_9 if scheme == 2 else OFFSETS_5
     return (stencil_pattern(p.shape, OFFSETS_5).csr(a),
