@@ -45,6 +45,9 @@ def test_cycle_command_writes_netcdf_and_figures(tmp_path):
         assert ds.sizes["step"] == 8
         assert float(ds["load_residual"].max()) <= 1e-4
         assert "scenario" in ds.attrs and ds["h_min"].attrs["units"] == "m"
+        for name, var in {**ds.data_vars, **ds.coords}.items():
+            assert var.attrs.get("long_name"), name
+            assert name == "component" or var.attrs.get("units"), name
     for name in ("cycle.png", "film_contours.png", "ml_section.png", "gait.png"):
         assert (out / name).stat().st_size > 1000
 
