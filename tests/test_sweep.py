@@ -407,7 +407,7 @@ def test_cli_sweep_on_a_running_scheduler(client, tmp_path):
     assert "2 ok (0 reused, 2 run), 0 failed, 0 invalid" in res.output
     assert [r["status"] for r in _csv_rows(tmp_path / "o" / "summary.csv")] == ["ok", "ok"]
     bad = CliRunner().invoke(app, ["sweep", str(tmp_path / "missing.toml")])
-    assert bad.exit_code == 2 and "not found" in bad.output
+    assert bad.exit_code == 2 and "sweep spec '" in bad.output and "not found" in bad.output
 
 
 def test_param_importances_handles_small_and_flat_studies():

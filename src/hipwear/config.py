@@ -1096,25 +1096,26 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
 # reading and writing
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+def _read_toml(path: Path, what: str = "config file") -> dict[str, Any]:
+    """The TOML file ``path`` as data; errors name it as ``what`` (e.g. "sweep spec")."""
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
-        raise ConfigError(f"config file '{path}': not found") from None
+        raise ConfigError(f"{what} '{path}': not found") from None
     except IsADirectoryError:
-        raise ConfigError(f"config file '{path}': is a directory, not a TOML file") from None
+        raise ConfigError(f"{what} '{path}': is a directory, not a TOML file") from None
     except (OSError, ValueError) as exc:
-        raise ConfigError(f"config file '{path}': cannot be read ({exc})") from None
+        raise ConfigError(f"{what} '{path}': cannot be read ({exc})") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
-        raise ConfigError(f"config file '{path}', line {line}: not valid UTF-8 text; a TOML "
+        raise ConfigError(f"{what} '{path}', line {line}: not valid UTF-8 text; a TOML "
                           "file must be UTF-8") from None
     try:
         return tomllib.loads(text)
     except RecursionError:
-        raise ConfigError(f"config file '{path}': not valid TOML: nested too deeply") from None
+        raise ConfigError(f"{what} '{path}': not valid TOML: nested too deeply") from None
     except tomllib.TOMLDecodeError as exc:
         msg = str(exc)
         src = text.splitlines()
@@ -1124,7 +1125,7 @@ def _read_toml(path: Path) -> dict[str, Any]:
         if 1 <= n <= len(src):
             where = " (the end of the file, truncated?)" if not m else ""
             shown = f"; line {n}{where} reads {src[n - 1].strip()[:100]!r}"
-        raise ConfigError(f"config file '{path}': not valid TOML: {msg}{shown}") from None
+        raise ConfigError(f"{what} '{path}': not valid TOML: {msg}{shown}") from None
 
 
 @functools.cache

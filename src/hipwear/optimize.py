@@ -476,8 +476,8 @@ def load_optimize_spec(path: str | Path) -> OptimizeSpec:
     from .config import _read_toml
 
     path = Path(path)
-    return optimize_spec_from_dict(_read_toml(path), base_dir=path.parent.resolve(),
-                                   source=path, name=path.stem)
+    return optimize_spec_from_dict(_read_toml(path, "optimize spec"),
+                                   base_dir=path.parent.resolve(), source=path, name=path.stem)
 
 
 # --------------------------------------------------------------------------------------------

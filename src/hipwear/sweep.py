@@ -442,7 +442,7 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
     from .config import _read_toml
 
     path = Path(path)
-    data = _read_toml(path)
+    data = _read_toml(path, "sweep spec")
     return sweep_spec_from_dict(data, base_dir=path.parent.resolve(), source=path,
                                 name=path.stem)
 
