@@ -19,6 +19,17 @@ plot_app = typer.Typer(no_args_is_help=True, help="Draw figures.")
 app.add_typer(plot_app, name="plot")
 
 
+@app.callback()
+def _main() -> None:
+    """hipwear: lubricated wear of hip-replacement bearings (EHL + film-dependent Archard
+    wear)."""
+    # one BLAS thread in this process and the ones it starts, unless the user set the
+    # threads (OPENBLAS_NUM_THREADS and the like): the runs' parallelism is their processes
+    from ._blas import pin_one_thread
+
+    pin_one_thread()
+
+
 _CONFIG_HELP = "Scenario TOML (built-in paper defaults if omitted)."
 _PRESET_HELP = "Preset under the config: paper | quick."
 

@@ -150,7 +150,11 @@ class _Link:
 def _serve(conn, scenario, solver_settings=None) -> None:
     """The loop of one segment's process (module docstring); ``solver_settings``: the
     ``SolverSettings`` its solver uses (None: the scenario's)."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # one BLAS thread: the segment's process is the parallel unit (numpy is loaded by now,
+    # so the environment variable alone would come too late; _blas.pin_one_thread)
+    from ._blas import pin_one_thread
+
+    pin_one_thread(force=True)
     from .lubrication.cycle import run_segment
     from .model import build_model, cycle_settings
 
