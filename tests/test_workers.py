@@ -257,3 +257,25 @@ def test_segment_processes_end_when_their_owner_is_killed(tmp_path):
         time.sleep(0.1)
     assert not any(_alive(p) for p in pids)
     assert os.getpid() not in pids
+
+
+def test_one_blas_thread_unless_the_user_set_the_threads():
+    # the runs' parallelism is their processes: the command line pins its BLAS to one thread
+    # (and the processes it starts), but keeps a user's own setting
+    import subprocess
+    import sys
+
+    code = ("import os, numpy, threadpoolctl, hipwear\n"
+            "pinned = hipwear.pin_one_blas_thread()\n"
+            "n = [i['num_threads'] for i in threadpoolctl.threadpool_info()"
+            " if i['user_api'] == 'blas']\n"
+            "print(pinned, max(n), os.environ.get('OPENBLAS_NUM_THREADS'))\n")
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                        "BLIS_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out == ["True", "1", "1"]
+    out = subprocess.run([sys.executable, "-c", code], env={**env, "OPENBLAS_NUM_THREADS": "2"},
+                         capture_output=True, text=True, check=True).stdout.split()
+    assert out[0] == "False" and out[2] == "2"
