@@ -66,12 +66,12 @@ def test_result_dataset_names_every_field_and_its_units(tiny_run):
     # λ statistics per update (Eq. 4: λ = h / R_a)
     ra = sc.wear.roughness
     assert np.array_equal(ds["lambda_min"].values, ds["h_min"].values / ra)
-    assert np.all(ds["lambda_min"].values <= ds["lambda_loaded_mean"].values)
+    assert np.all(ds["lambda_min"].values <= ds["lambda_load_mean"].values)
     assert np.all((ds["low_lambda_fraction"] >= 0) & (ds["low_lambda_fraction"] <= 1))
     for v in ds.data_vars.values():
         if v.dims == ("update",):
             assert np.all(np.isfinite(v.values)), v.name
-    assert "lambda_loaded_mean" in history_csv(ds).splitlines()[0].split(",")
+    assert "lambda_load_mean" in history_csv(ds).splitlines()[0].split(",")
     assert "date_created" in ds.attrs and ds.attrs["run_seconds"] > 0
 
 

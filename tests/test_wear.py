@@ -543,13 +543,15 @@ def test_film_statistics_hand_worked():
     # the steps' minimum films are 40 and 20 nm
     assert st["h_min_mean"] == pytest.approx(30e-9, rel=1e-15)
     assert st["low_lambda_fraction"] == pytest.approx((a0 + a3) / (a0 + a1 + a3), rel=1e-14)
-    assert st["lambda_loaded_mean"] == pytest.approx((1 * a0 + 5 * a1 + 2 * a3)
-                                                     / (a0 + a1 + a3), rel=1e-14)
+    # λ averaged with the load p dA: 10, 5 and 1 MPa on λ = 1, 5, 2
+    w0, w1, w3 = 10e6 * a0, 5e6 * a1, 1e6 * a3
+    assert st["lambda_load_mean"] == pytest.approx((1 * w0 + 5 * w1 + 2 * w3)
+                                                   / (w0 + w1 + w3), rel=1e-14)
     # nothing loaded: no loaded λ below the cut-off, the mean over the whole surface
     st0 = film_statistics(law, cup, np.zeros_like(p), h)
     assert st0["low_lambda_fraction"] == 0.0
     lam = h / 40e-9
-    assert st0["lambda_loaded_mean"] == pytest.approx(
+    assert st0["lambda_load_mean"] == pytest.approx(
         float(np.sum(lam * area) / (2 * area.sum())), rel=1e-14)
     with pytest.raises(ValueError, match="film_statistics"):
         film_statistics(law, cup, p[:, :3], h[:, :3])

@@ -165,7 +165,7 @@ def read_dataset(path: str | Path) -> xr.Dataset:
 
 
 # the per-update columns that only a lubricated run has
-_LUBRICATED_ONLY = ("h_min", "h_min_mean", "lambda_min", "lambda_loaded_mean",
+_LUBRICATED_ONLY = ("h_min", "h_min_mean", "lambda_min", "lambda_load_mean",
                     "low_lambda_fraction", "cycles_to_periodic", "steps_solved")
 
 # (key, units, long name) of the first and last cycle's per-step fields (Fig. 7) and their
@@ -218,8 +218,8 @@ def simulation_dataset(model, state, cup_sampler=None) -> xr.Dataset:
         "h_min_mean": per_update("h_min_mean", "m", "cycle mean of the step minimum film"),
         "lambda_min": per_update("lambda_min", "1", "minimum film parameter λ = h/R_a over the "
                                  "update's cycle (Eq. 4)"),
-        "lambda_loaded_mean": per_update("lambda_loaded_mean", "1", "film parameter λ = h/R_a "
-                                         "averaged over the loaded area and the cycle's steps"),
+        "lambda_load_mean": per_update("lambda_load_mean", "1", "film parameter λ = h/R_a "
+                                       "averaged with the load (p dA) over the cycle's steps"),
         "low_lambda_fraction": per_update("low_lambda_fraction", "1", "cycle mean loaded area "
                                           "fraction with λ < cutoff"),
         "cycles_to_periodic": per_update("cycles_to_periodic", "1", "cycles marched until the "

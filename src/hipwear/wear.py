@@ -591,9 +591,10 @@ def film_statistics(law: WearLaw, grid: SphereGrid, p: np.ndarray, h: np.ndarray
     ``p``, ``h``: the cycle's pressure (Pa) and film (m), shape (steps, nθ, nφ) on ``grid``.
     λ = h / R_a (Eq. 4). "Loaded" cells are those with p > 0, weighted by their exact areas
     (Eq. 11) and summed over the steps: ``low_lambda_fraction`` is the loaded area with λ
-    below ``law.lambda_cutoff`` over all loaded area, ``lambda_loaded_mean`` the
-    area-weighted mean λ of the loaded area (where nothing is loaded: 0 and the mean over
-    the whole surface). ``h_min``
+    below ``law.lambda_cutoff`` over all loaded area. ``lambda_load_mean`` is λ averaged with
+    the load, Σ p λ A / Σ p A over the cells and steps: the film parameter where the load is
+    carried. (An area mean over the loaded cells would be the thick inlet's, hundreds at
+    256².) Where nothing is loaded: 0 and the area mean over the whole surface. ``h_min``
     and ``lambda_min`` are over every cell and step, ``h_min_mean`` is the steps' mean of
     their minimum film.
     """
@@ -607,9 +608,11 @@ def film_statistics(law: WearLaw, grid: SphereGrid, p: np.ndarray, h: np.ndarray
     area = np.broadcast_to(grid.cell_areas()[None], p.shape)
     a_loaded = float(np.sum(area[loaded]))
     low = loaded & (lam < law.lambda_cutoff)
-    if a_loaded > 0:
+    w = p * area  # the load on each cell and step (N, along the normals)
+    w_sum = float(np.sum(w[loaded]))
+    if a_loaded > 0 and w_sum > 0:
         low_fraction = float(np.sum(area[low])) / a_loaded
-        lam_mean = float(np.sum((lam * area)[loaded])) / a_loaded
+        lam_mean = float(np.sum((lam * w)[loaded])) / w_sum
     else:  # nothing loaded (no lubricated cycle carries its load so): the whole surface
         low_fraction = 0.0
         lam_mean = float(np.sum(lam * area)) / float(np.sum(area))
@@ -618,7 +621,7 @@ def film_statistics(law: WearLaw, grid: SphereGrid, p: np.ndarray, h: np.ndarray
         "h_min_mean": float(h.reshape(len(h), -1).min(axis=1).mean()),
         "low_lambda_fraction": low_fraction,
         "lambda_min": float(lam.min()),
-        "lambda_loaded_mean": lam_mean,
+        "lambda_load_mean": lam_mean,
     }
 
 
