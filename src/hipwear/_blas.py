@@ -28,7 +28,7 @@ def one_blas_thread():
         import threadpoolctl
 
         _CONTROLLER = threadpoolctl.ThreadpoolController()
-    return _CONTROLLER.limit(limits=1, user_api="blas")
+    return _CONTROLLER.limit(limits=1, user_api="blas")  # in force until its context ends
 
 
 def pin_one_thread(force: bool = False) -> bool:
@@ -37,8 +37,6 @@ def pin_one_thread(force: bool = False) -> bool:
     :data:`USER_THREAD_VARIABLES` is kept and nothing is changed. Returns whether it pinned."""
     if not force and any(os.environ.get(v) for v in USER_THREAD_VARIABLES):
         return False
-    import threadpoolctl
-
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    threadpoolctl.threadpool_limits(limits=1, user_api="blas")
+    one_blas_thread()  # not entered as a context: the limit stays
     return True

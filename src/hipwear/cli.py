@@ -39,11 +39,13 @@ def _fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-def _out_dir(out: Path, option: str = "-o") -> Path:
-    """``out`` as an output directory, created now (before any computing): a clean error when
-    it is a file or cannot be made."""
+def _out_dir(out: Path, option: str = "-o", create: bool = True) -> Path:
+    """``out`` as an output directory, created now unless not ``create`` (before any
+    computing): a clean error when it is a file or cannot be made."""
     if out.exists() and not out.is_dir():
         _fail(f"{option} {out}: exists and is not a directory; give a directory")
+    if not create:
+        return out
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -193,8 +195,7 @@ def run(
     from .runs import RUN_FIGURES, RUN_FILES, save_run_options
 
     scenario = _load(config, preset)
-    if out.exists() and not out.is_dir():
-        _fail(f"-o {out}: exists and is not a directory; give a directory")
+    _out_dir(out, create=False)
     held = [name for name in RUN_FILES if (out / name).exists()]
     if held and not overwrite:
         finished = (out / "result.nc").exists()
@@ -566,8 +567,7 @@ def convergence(
                 update_cycles=ints(update_cycles, "update-cycles"))
     if not any(plan.values()):
         _fail("give at least one of --grid, --steps, --update-cycles")
-    if out.exists() and not out.is_dir():
-        _fail(f"-o {out}: exists and is not a directory; give a directory")
+    _out_dir(out, create=False)  # made by the study once its whole plan is valid
     try:
         rows = convergence_study(base, out, lambda sc, d: run_in_directory(sc, d),
                                  log=typer.echo, **plan)

@@ -194,23 +194,24 @@ def simulation_dataset(model, state, cup_sampler=None) -> xr.Dataset:
 
     cyc_end = col("cycles_end")
 
-    def per_update(key, units, long_name, values=None):
-        return ("update", col(key) if values is None else values,
+    def per_update(values, units, long_name):
+        # ``values``: a record key, or the column itself
+        return ("update", col(values) if isinstance(values, str) else values,
                 {"units": units, "long_name": long_name})
 
     data = {
-        "cycles": per_update("cycles_end", "1", "cycles done after the update", cyc_end),
+        "cycles": per_update(cyc_end, "1", "cycles done after the update"),
         "update_cycles": per_update("update_cycles", "1", "cycles in the update (Eq. 10)"),
         "cup_volume": per_update("cup_volume", "m3", "cumulative cup wear volume (Eq. 11–12)"),
         "head_volume": per_update("head_volume", "m3", "cumulative head wear volume (Eq. 11–12)"),
-        "total_volume": per_update("", "m3", "cumulative wear volume of cup and head",
-                                   col("cup_volume") + col("head_volume")),
+        "total_volume": per_update(col("cup_volume") + col("head_volume"), "m3",
+                                   "cumulative wear volume of cup and head"),
         "cup_rate": per_update("cup_rate", "m3/cycle", "cup wear per cycle during the update "
                                "(Eq. 9)"),
         "head_rate": per_update("head_rate", "m3/cycle", "head wear per cycle during the "
                                 "update (Eq. 9)"),
-        "total_rate": per_update("", "m3/cycle", "cup and head wear per cycle during the update",
-                                 col("cup_rate") + col("head_rate")),
+        "total_rate": per_update(col("cup_rate") + col("head_rate"), "m3/cycle",
+                                 "cup and head wear per cycle during the update"),
         "cup_max_depth": per_update("cup_max_depth", "m", "maximum cup linear wear"),
         "head_max_depth": per_update("head_max_depth", "m", "maximum head linear wear"),
         "p_max": per_update("p_max", "Pa", "maximum pressure over the update's cycle"),

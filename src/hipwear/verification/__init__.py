@@ -92,21 +92,22 @@ def _load_cases() -> None:
             importlib.import_module(full)
 
 
-def case_names() -> list[str]:
-    """The registered case names, in the ladder's order."""
+def _ordered_cases() -> list:
+    """The registered (name, function) pairs, in the ladder's order."""
     _load_cases()
     order = {f"{__name__}.{m}": k for k, m in enumerate(CASE_MODULES)}
-    return [name for name, fn in sorted(CASES, key=lambda c: order.get(c[1].__module__,
-                                                                      len(order)))]
+    return sorted(CASES, key=lambda c: order.get(c[1].__module__, len(order)))
+
+
+def case_names() -> list[str]:
+    """The registered case names, in the ladder's order."""
+    return [name for name, _ in _ordered_cases()]
 
 
 def run_all(select: str | None = None) -> list[Row]:
     """Run every registered case (or those whose name contains ``select``)."""
-    _load_cases()
-    order = {f"{__name__}.{m}": k for k, m in enumerate(CASE_MODULES)}
-    cases = sorted(CASES, key=lambda c: order.get(c[1].__module__, len(order)))
     rows: list[Row] = []
-    for name, fn in cases:
+    for name, fn in _ordered_cases():
         if select and select not in name:
             continue
         try:
