@@ -1,5 +1,7 @@
 """The transient cycle's periodicity test (DESIGN §3.7): a cycle that passes it is periodic."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -272,15 +274,18 @@ def test_a_failed_incomplete_lu_falls_back_to_the_exact_one(periodic, monkeypatc
         np.testing.assert_array_equal(getattr(failed, field), getattr(exact, field))
 
 
-@pytest.mark.parametrize("mode, stalls", [("rest", 1), ("rest", 3), ("next", 1)])
+@pytest.mark.parametrize("mode, stalls, tail", [("rest", 1, 0), ("rest", 3, 0), ("next", 1, 0),
+                                                ("rest", 1, 2), ("next", 1, 2)])
 def test_a_stalled_local_step_sends_the_rest_or_the_next_iteration_global(periodic, mode,
-                                                                         stalls):
+                                                                         stalls, tail):
     """SolverSettings.local_stall_mode: local steps made to stall (their correction replaced
     by zero, so the residual cannot halve) are followed by global iterations; with "rest"
     no local step comes after the ``local_stalls``-th stall (the default 1, and the option
-    3), with "next" local steps resume after each global iteration. Either way the step
-    meets the tolerances, and its film agrees with a step solved globally to the tolerance's
-    image (bound 2e-4 as above)."""
+    3), with "next" local steps resume after each global iteration. Stalls of a residual
+    within ``local_tail`` × the tolerance (here every one: the bound is made huge) do not
+    count, up to ``local_tail_stalls`` (``tail``) of them: that many more local steps come
+    first. Either way the step meets the tolerances, and its film agrees with a step solved
+    globally to the tolerance's image (bound 2e-4 as above)."""
     import dataclasses
 
     from hipwear.lubrication.ehl import EHLSolver, StepInput
@@ -310,7 +315,9 @@ def test_a_stalled_local_step_sends_the_rest_or_the_next_iteration_global(period
         plain = solver.solve(inp, cyc.p[k], cyc.e[k])
         solver.settings = dataclasses.replace(original, local_threshold=0.01,
                                               local_max_fraction=1.0, local_stall_mode=mode,
-                                              local_stalls=stalls)
+                                              local_stalls=stalls,
+                                              local_tail=1e12 if tail else 0.0,
+                                              local_tail_stalls=tail)
         solver.reset()
         EHLSolver._local_solve, EHLSolver._global_solve = zero_local, counted_global
         sol = solver.solve(inp, cyc.p[k], cyc.e[k])
@@ -319,9 +326,9 @@ def test_a_stalled_local_step_sends_the_rest_or_the_next_iteration_global(period
         solver.settings = original
         solver.reset()
     seq = "".join(calls)
-    assert seq.startswith("L" * stalls + "G")
+    assert seq.startswith("L" * (tail + stalls) + "G")
     if mode == "rest":
-        assert seq.count("L") == stalls
+        assert seq.count("L") == tail + stalls
     else:
         assert "LGL" in seq  # a local step again after the global one
     np.testing.assert_allclose(sol.h, plain.h, rtol=2e-4)
@@ -359,6 +366,10 @@ def test_local_newton_settings_are_checked_by_name():
                       (dict(local_halo=-1), "local_halo = -1"),
                       (dict(local_from=0), "local_from = 0"),
                       (dict(local_stalls=0), r"local_stalls = 0; must be an integer ≥ 1"),
+                      (dict(local_tail=-1.0), r"local_tail = -1.0; must be a finite"),
+                      (dict(local_tail=math.inf), r"local_tail = inf; must be a finite"),
+                      (dict(local_tail_stalls=-1),
+                       r"local_tail_stalls = -1; must be an integer ≥ 0"),
                       (dict(local_stall_mode="once"),
                        r"local_stall_mode = 'once'; allowed: 'next', 'rest'"),
                       (dict(local_max_fraction=0.0), r"local_max_fraction = 0.0; must be in"),

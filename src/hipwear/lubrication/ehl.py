@@ -29,7 +29,9 @@ an iterate sits on a small part of the mesh (the loaded contact of a warm-starte
 Newton system is solved on those cells only, with the e unknowns and load rows and the
 pressure elsewhere held, and preconditioned by the same truncated matrix restricted to those
 cells and factorised afresh, so that it has the iterate's own active set, which a stored
-factorisation loses. The convergence test stays on the whole mesh.
+factorisation loses. The convergence test stays on the whole mesh. A local step that does not
+halve the residual sends the rest of the step global (an option, ``local_tail``, keeps local
+steps near convergence).
 """
 
 from __future__ import annotations
@@ -114,6 +116,12 @@ class SolverSettings:
     # and J⁻¹ ≈ R M⁻¹ (see _build_distributive): fewer Krylov iterations, a larger LU; faster
     # at 64², slower at 128² and per update at 256² (measured, session 5): not the default
     preconditioner: str = "truncated"
+    # the tightest relative tolerance of a Newton step's GMRES solve (most first iterations
+    # are asked for it). 1e-2 with ``local_tail`` 10 (session 40, NOTES.md): the whole 256²
+    # run 1.03e6 against 1.26e6 WU, as a step's first iteration was over-solved (Newton
+    # gains ≈ 10× an iteration from the predictor's start whichever way), but the EHL
+    # benchmark's warm-cycle step at 256² 69 against 33 WU (1e-2 alone 47 WU, the cycle
+    # 5.02× the 128² one): issue 3's targets, so not the default
     gmres_rtol: float = 1e-3
     # inexact Newton: near convergence the linear solve need only reduce the residual by about
     # forcing × (tolerance / residual), not by gmres_rtol (which is the tightest it is asked
@@ -173,6 +181,21 @@ class SolverSettings:
     local_max_fraction: float = 0.3
     local_stalls: int = 1
     local_stall_mode: str = "rest"
+    # an option (session 40): a local step that does not halve a residual already within
+    # ``local_tail`` × ``pressure_tolerance`` is no stall, up to ``local_tail_stalls`` such
+    # steps a Newton solve (then the rule above). Why: near convergence many "stalls" of a
+    # later 256² update are a cavitation front of the thick film (p = 0, h 3–25 µm, residual
+    # 1–2 × the tolerance) moving a cell per Newton iteration, as each newly pressurised cell
+    # raises its neighbour's residual, and a global iteration moves it no faster at ≈ 3× the
+    # cost: 12 global Newton iterations for one front, 40 % of the update's step time in
+    # steps of over 0.5 s. Measured (NOTES.md, session 40): on that update global GMRES
+    # iterations 1 678 → 948, factorisations 23 → 12; the whole 256² run 1.18e6 against
+    # 1.26e6 WU, with ``gmres_rtol`` 1e-2 1.03e6. Not the default: at 256² the EHL
+    # benchmark's warm-cycle step took 67 against 33 WU (the contact's residual wanders
+    # under local steps there, which two global iterations end), while at 128² 29 against
+    # 39. 0 turns this off
+    local_tail: float = 0.0
+    local_tail_stalls: int = 8
     # the factorisation of a local step's matrix: "ilu0", its incomplete LU without fill
     # (compiled; ≈ 0.7 ms with the load rows' border for the median 2 336 cells at 128²), or
     # "lu", SuperLU's exact one (≈ 5.5 ms; the only one before session 23). Measured on a
@@ -197,6 +220,9 @@ class SolverSettings:
         if not (self.local_threshold >= 0 and math.isfinite(self.local_threshold)):
             raise ValueError(f"solver: local_threshold = {self.local_threshold!r}; must be a "
                              f"finite number ≥ 0 (0: no local Newton steps)")
+        if not (self.local_tail >= 0 and math.isfinite(self.local_tail)):
+            raise ValueError(f"solver: local_tail = {self.local_tail!r}; must be a finite "
+                             f"number ≥ 0 (a multiple of pressure_tolerance; 0: off)")
         if self.local_stall_mode not in ("next", "rest"):
             raise ValueError(f"solver: local_stall_mode = {self.local_stall_mode!r}; allowed: "
                              f"'next', 'rest'")
@@ -212,6 +238,7 @@ class SolverSettings:
                 ("local_truncation", 0, "cells; 0: truncation"),
                 ("local_from", 1, "Newton iterations"),
                 ("local_stalls", 1, "local steps that did not halve the residual"),
+                ("local_tail_stalls", 0, "stalled local steps near convergence"),
                 ("truncation", 1, "cells")):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= least):
@@ -725,6 +752,7 @@ class EHLSolver:
         local_ok = True
         skip_local = False  # the iteration after a stalled local step is global
         stalls = 0
+        tail_stalls = 0
         local_steps = 0
         m_best = math.inf
         watchdog = 3
@@ -822,11 +850,16 @@ class EHLSolver:
             if cells is not None and (float(np.abs(ev_new["phi"]).max()) / p_ref
                                       > 0.5 * res_before):
                 # a local step that stalls: the next Newton iteration is global ("next"), or
-                # after ``local_stalls`` of them the rest of the step is ("rest")
-                stalls += 1
-                if st.local_stall_mode == "next":
+                # after ``local_stalls`` of them the rest of the step is ("rest"); near
+                # convergence the first ``local_tail_stalls`` do not count
+                if (res_before <= st.local_tail * st.pressure_tolerance
+                        and tail_stalls < st.local_tail_stalls):
+                    tail_stalls += 1
+                elif st.local_stall_mode == "next":
+                    stalls += 1
                     skip_local = True
                 else:
+                    stalls += 1
                     local_ok = stalls < st.local_stalls
             # converged already with the scales of the iterate before (they differ by the last
             # Newton step): stop here, the Jacobian at this iterate would go unused
