@@ -146,11 +146,11 @@ def report(x: dict, slow: float) -> list[str]:
         out.append("     " + " ".join(
             f"{'G' if c[0] == N else 'L' + str(c[0] - 3)}:{math.log10(c[1]):.1f}/{c[2]}"
             for c in calls[s["calls"][0]:s["calls"][1]]))
-        last = x["evals"][s["evals"][1] - 1] if s["evals"][1] > s["evals"][0] else None
-        if last is not None and s["newton"] > 4:
-            worst = [e for e in x["evals"][s["evals"][0]:s["evals"][1]]]
-            out.append("     largest residual after each evaluation: " + "; ".join(
-                f"({e[1]},{e[2]}) {e[4]} p {e[5]:.1e} h {e[6] * 1e9:.0f} nm" for e in worst[-6:]))
+        evals = x["evals"][s["evals"][0]:s["evals"][1]]
+        if evals and s["newton"] > 4:  # where a long step's largest residual sat at the end
+            out.append("     largest residual, last evaluations: " + "; ".join(
+                f"({e[1]},{e[2]}) {e[4]} p {e[5]:.1e} Pa h {e[6] * 1e9:.0f} nm"
+                for e in evals[-6:]))
     return out
 
 
