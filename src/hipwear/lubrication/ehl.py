@@ -855,12 +855,12 @@ class EHLSolver:
                 if (res_before <= st.local_tail * st.pressure_tolerance
                         and tail_stalls < st.local_tail_stalls):
                     tail_stalls += 1
-                elif st.local_stall_mode == "next":
-                    stalls += 1
-                    skip_local = True
                 else:
                     stalls += 1
-                    local_ok = stalls < st.local_stalls
+                    if st.local_stall_mode == "next":
+                        skip_local = True
+                    else:
+                        local_ok = stalls < st.local_stalls
             # converged already with the scales of the iterate before (they differ by the last
             # Newton step): stop here, the Jacobian at this iterate would go unused
             res_p = float(np.abs(ev_new["phi"]).max()) / p_ref
