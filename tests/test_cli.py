@@ -7,6 +7,8 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from hipwear.cli import app
+from hipwear.config import load_scenario
+from hipwear.model import build_model
 from hipwear.schema_doc import config_reference
 
 runner = CliRunner()
@@ -67,10 +69,17 @@ def test_steady_example_is_a_hamrock_dowson_case(tmp_path):
     assert res.exit_code == 0, res.output
     with xr.open_dataset(tmp_path / "cycle.nc", engine="h5netcdf") as ds:
         h = ds["h_min"].values
-        # a constant gait is a steady solve: every step has the same film
-        assert abs(h.max() - h.min()) <= 1e-6 * h.max()
-        # the boundary film (20 nm) binds in the side lobes at 3 kN (docs/verification.md)
-        assert 19.9e-9 <= h.min() <= 30e-9
+        p_max = float(ds["p_max"].max())
+    scenario = load_scenario(ROOT / "examples" / "steady.toml")
+    # the boundary film (20 nm) binds in the side lobes at 3 kN (docs/verification.md): there a
+    # contact row's residual is (h − h_b) / K₀₀ (K₀₀ the self-influence coefficient), so a
+    # solution that meets |Φ| ≤ tol·p_ref has |h − h_b| ≤ tol·p_ref·K₀₀ (p_ref the step's
+    # p_max, as in hipwear verify's ProSim rows): 1.7e-13 m
+    row_bound = scenario.numerics.pressure_tolerance * p_max * build_model(scenario).solver.k_self
+    assert abs(h - scenario.wear.boundary_film).max() <= row_bound
+    # a constant gait is a steady solve: every step has the same film, to what two solutions
+    # of that tolerance can differ by there
+    assert h.max() - h.min() <= 2.0 * row_bound
 
 
 def _clean_error(res, *fragments):

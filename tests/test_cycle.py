@@ -631,7 +631,13 @@ def test_the_truncation_radius_grows_with_the_mesh(periodic):
     # a wider stencil changes only the Krylov path: the same steps to the solver's tolerance
     model, cyc = periodic
     out = _warm_cycles(model, cyc, "truncation", (1, 2))
-    np.testing.assert_allclose(out[2].h, out[1].h, rtol=1e-4)
+    # the films: within twice the load tolerance's image, the bound of the preconditioner test
+    # above (the 1e-4 relative used before session 41 held for GMRES solved to 1e-3; with the
+    # 1e-2 default the paths differ by 1.01e-4 of a 79 nm film at one cell of 9 216, and by
+    # 0.27 of this bound at most); p_max within 1e-4 (1.1e-5 measured)
+    image = _load_tolerance_image(model, cyc, out[1])
+    d = np.abs(out[2].h - out[1].h)
+    assert np.all(d <= 2.0 * image[:, None, None]), (d.max(), image.max())
     np.testing.assert_allclose(out[2].p_max, out[1].p_max, rtol=1e-4)
 
 

@@ -116,15 +116,22 @@ def make_elastic_model(scenario: Scenario):
     return elasticity.LayeredModel(tuple(layers), m.head.youngs_modulus, m.head.poisson_ratio)
 
 
+# GMRES's tightest relative tolerance for a scenario without local Newton steps: the solver's
+# default (1e-2 since session 41) was measured with local steps only, and the global-only
+# path (the `quick` preset) keeps the 1e-3 with which it was measured and its reference made
+GMRES_RTOL_GLOBAL = 1e-3
+
+
 def solver_settings(scenario: Scenario) -> SolverSettings:
     n = scenario.numerics
+    local = n.local_newton
     return SolverSettings(boundary_film=scenario.wear.boundary_film,
                           pressure_tolerance=n.pressure_tolerance,
                           load_tolerance=n.load_tolerance, max_iterations=n.max_iterations,
                           couette_scheme=n.couette_scheme,
                           truncation=truncation_for((n.n_theta, n.n_phi)),
-                          local_threshold=SolverSettings.local_threshold if n.local_newton
-                          else 0.0)
+                          local_threshold=SolverSettings.local_threshold if local else 0.0,
+                          gmres_rtol=SolverSettings.gmres_rtol if local else GMRES_RTOL_GLOBAL)
 
 
 def cycle_settings(scenario: Scenario) -> CycleSettings:

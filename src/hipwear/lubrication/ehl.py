@@ -30,8 +30,8 @@ Newton system is solved on those cells only, with the e unknowns and load rows a
 pressure elsewhere held, and preconditioned by the same truncated matrix restricted to those
 cells and factorised afresh, so that it has the iterate's own active set, which a stored
 factorisation loses. The convergence test stays on the whole mesh. A local step that does not
-halve the residual sends the rest of the step global (an option, ``local_tail``, keeps local
-steps near convergence).
+halve the residual sends the rest of the step global, except near convergence, where up to
+``local_tail_stalls`` such steps are allowed (``local_tail``).
 """
 
 from __future__ import annotations
@@ -117,12 +117,12 @@ class SolverSettings:
     # at 64², slower at 128² and per update at 256² (measured, session 5): not the default
     preconditioner: str = "truncated"
     # the tightest relative tolerance of a Newton step's GMRES solve (most first iterations
-    # are asked for it). 1e-2 with ``local_tail`` 10 (session 40, NOTES.md): the whole 256²
-    # run 1.03e6 against 1.26e6 WU, as a step's first iteration was over-solved (Newton
-    # gains ≈ 10× an iteration from the predictor's start whichever way), but the EHL
-    # benchmark's warm-cycle step at 256² 69 against 33 WU (1e-2 alone 47 WU, the cycle
-    # 5.02× the 128² one): issue 3's targets, so not the default
-    gmres_rtol: float = 1e-3
+    # are asked for it). 1e-2 (default since session 41, with ``local_tail``; 1e-3 before):
+    # a step's first iteration was over-solved, as Newton gains ≈ 10× an iteration from the
+    # predictor's start whichever way it is solved (session 40, NOTES.md). Measured only
+    # with local Newton steps: a scenario without them (``numerics.local_newton = false``,
+    # the `quick` preset) keeps ``GMRES_RTOL_GLOBAL`` (model.solver_settings)
+    gmres_rtol: float = 1e-2
     # inexact Newton: near convergence the linear solve need only reduce the residual by about
     # forcing × (tolerance / residual), not by gmres_rtol (which is the tightest it is asked
     # for); the relative tolerance is clipped to [gmres_rtol, 0.1]; 0 turns this off. 0.3
@@ -181,21 +181,22 @@ class SolverSettings:
     local_max_fraction: float = 0.3
     local_stalls: int = 1
     local_stall_mode: str = "rest"
-    # an option (session 40): a local step that does not halve a residual already within
-    # ``local_tail`` × ``pressure_tolerance`` is no stall, up to ``local_tail_stalls`` such
-    # steps a Newton solve (then the rule above). Why: near convergence many "stalls" of a
-    # later 256² update are a cavitation front of the thick film (p = 0, h 3–25 µm, residual
-    # 1–2 × the tolerance) moving a cell per Newton iteration, as each newly pressurised cell
-    # raises its neighbour's residual, and a global iteration moves it no faster at ≈ 3× the
-    # cost: 12 global Newton iterations for one front, 40 % of the update's step time in
-    # steps of over 0.5 s. Measured (NOTES.md, session 40): on that update global GMRES
-    # iterations 1 678 → 948, factorisations 23 → 12; the whole 256² run 1.18e6 against
-    # 1.26e6 WU, with ``gmres_rtol`` 1e-2 1.03e6. Not the default: at 256² the EHL
-    # benchmark's warm-cycle step took 67 against 33 WU (the contact's residual wanders
-    # under local steps there, which two global iterations end), while at 128² 29 against
-    # 39. 0 turns this off
-    local_tail: float = 0.0
-    local_tail_stalls: int = 8
+    # near convergence (session 40; the default since session 41): a local step that does
+    # not halve a residual already within ``local_tail`` × ``pressure_tolerance`` is no
+    # stall, up to ``local_tail_stalls`` such steps a Newton solve (then the rule above).
+    # Why: near convergence many "stalls" of a later 256² update are a cavitation front of
+    # the thick film (p = 0, h 3–25 µm, residual 1–2 × the tolerance) moving a cell per
+    # Newton iteration, as each newly pressurised cell raises its neighbour's residual, and
+    # a global iteration moves it no faster at ≈ 3× the cost: 12 global Newton iterations
+    # for one front, 40 % of the update's step time in steps of over 0.5 s. Measured
+    # (NOTES.md, sessions 40–41), with ``gmres_rtol`` 1e-2: on that update global GMRES
+    # iterations 1 678 → 763, factorisations 23 → 9; the whole 256² run 1.10e6 against
+    # 1.26e6 WU, the 128² one 6.03e5 against 6.79e5. The cap is 2, not more: with 8 the EHL
+    # benchmark's warm-cycle step at 256² took 69 against 33 WU (the contact's residual
+    # wanders under local steps there, which two global iterations end); with 2, 28 WU.
+    # 0 turns this off
+    local_tail: float = 10.0
+    local_tail_stalls: int = 2
     # the factorisation of a local step's matrix: "ilu0", its incomplete LU without fill
     # (compiled; ≈ 0.7 ms with the load rows' border for the median 2 336 cells at 128²), or
     # "lu", SuperLU's exact one (≈ 5.5 ms; the only one before session 23). Measured on a
