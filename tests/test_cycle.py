@@ -641,6 +641,21 @@ def test_the_truncation_radius_grows_with_the_mesh(periodic):
     np.testing.assert_allclose(out[2].p_max, out[1].p_max, rtol=1e-4)
 
 
+def test_gmres_is_asked_for_1e_2_only_with_local_steps():
+    # session 41: GMRES's floor 1e-2 and the tail rule were measured with local Newton steps;
+    # a scenario without them (the quick preset) keeps 1e-3 (model.GMRES_RTOL_GLOBAL)
+    from hipwear.config import override_scenario, preset
+    from hipwear.model import GMRES_RTOL_GLOBAL, solver_settings
+
+    paper = solver_settings(preset("paper"))
+    assert (paper.gmres_rtol, paper.local_tail, paper.local_tail_stalls) == (1e-2, 10.0, 2)
+    assert paper.local_threshold > 0
+    quick = solver_settings(preset("quick"))
+    assert quick.local_threshold == 0 and quick.gmres_rtol == GMRES_RTOL_GLOBAL == 1e-3
+    local = solver_settings(override_scenario(preset("quick"), {"numerics.local_newton": True}))
+    assert local.local_threshold > 0 and local.gmres_rtol == 1e-2
+
+
 def _in_process(model, settings):
     s = model.samples
 
