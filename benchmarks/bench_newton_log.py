@@ -21,7 +21,8 @@ Compare variants by the counts: a global iteration costs ≈ 6.7 WU at 256² and
 ≈ 2.3 WU (session 38), and the seconds move with the host from hour to hour. The
 instrumentation wraps the solver's calls; what they compute is unchanged.
 
-Session 40's runs are in ``benchmarks/results/newton_log_session40.txt``.
+Session 40's runs are in ``benchmarks/results/newton_log_session40.txt``, session 41's (the
+new default) in ``newton_log_session41.txt``.
 """
 
 from __future__ import annotations

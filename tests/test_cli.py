@@ -73,8 +73,9 @@ def test_steady_example_is_a_hamrock_dowson_case(tmp_path):
     scenario = load_scenario(ROOT / "examples" / "steady.toml")
     # the boundary film (20 nm) binds in the side lobes at 3 kN (docs/verification.md): there a
     # contact row's residual is (h − h_b) / K₀₀ (K₀₀ the self-influence coefficient), so a
-    # solution that meets |Φ| ≤ tol·p_ref has |h − h_b| ≤ tol·p_ref·K₀₀ (p_ref the step's
-    # p_max, as in hipwear verify's ProSim rows): 1.7e-13 m
+    # solution that meets |Φ| ≤ tol·p_ref has |h − h_b| ≤ tol·p_ref·K₀₀. p_ref is the largest
+    # pressure of the step's iterates, ≥ its p_max, so the bound with p_max is the stricter
+    # one: 1.7e-13 m (4.6e-14 measured)
     row_bound = scenario.numerics.pressure_tolerance * p_max * build_model(scenario).solver.k_self
     assert abs(h - scenario.wear.boundary_film).max() <= row_bound
     # a constant gait is a steady solve: every step has the same film, to what two solutions
