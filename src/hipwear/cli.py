@@ -117,9 +117,11 @@ def plot_gait_cmd(
 
 
 def _progress_bar(total: int, label: str):
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 
-    prog = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+    from .progress import LoggedProgress
+
+    prog = LoggedProgress(TextColumn("[bold]{task.description}"), BarColumn(),
                     TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
                     transient=False)
     task = prog.add_task(label, total=total)
@@ -356,9 +358,11 @@ def study(
 
 
 def _sweep_progress(total: int, label: str):
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 
-    prog = Progress(TextColumn(f"[bold]{label}"), BarColumn(),
+    from .progress import LoggedProgress
+
+    prog = LoggedProgress(TextColumn(f"[bold]{label}"), BarColumn(),
                     TextColumn("{task.completed}/{task.total} finished"),
                     TextColumn("{task.fields[counts]}"), TimeElapsedColumn(), transient=False)
     task = prog.add_task(label, total=total, counts="")

@@ -77,18 +77,14 @@ def finish_run(model, sim, state, out: Path) -> Path:
 
 
 def _progress(sim, state, label: str):
-    from rich.progress import (
-        BarColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    prog = Progress(TextColumn(f"[bold]{label}" + " update {task.completed}/{task.total}"),
-                    BarColumn(), TextColumn("{task.fields[cycles]}"),
-                    TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"),
-                    TimeRemainingColumn())
+    from .progress import LoggedProgress
+
+    prog = LoggedProgress(
+        TextColumn(f"[bold]{label}" + " update {task.completed}/{task.total}"), BarColumn(),
+        TextColumn("{task.fields[cycles]}"), TextColumn("{task.fields[rate]}"),
+        TextColumn("elapsed"), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
     return prog
 
 
