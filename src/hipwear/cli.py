@@ -122,8 +122,8 @@ def _progress_bar(total: int, label: str):
     from .progress import LoggedProgress
 
     prog = LoggedProgress(TextColumn("[bold]{task.description}"), BarColumn(),
-                    TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
-                    transient=False)
+                          TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                          transient=False)
     task = prog.add_task(label, total=total)
     return prog, task
 
@@ -363,8 +363,9 @@ def _sweep_progress(total: int, label: str):
     from .progress import LoggedProgress
 
     prog = LoggedProgress(TextColumn(f"[bold]{label}"), BarColumn(),
-                    TextColumn("{task.completed}/{task.total} finished"),
-                    TextColumn("{task.fields[counts]}"), TimeElapsedColumn(), transient=False)
+                          TextColumn("{task.completed}/{task.total} finished"),
+                          TextColumn("{task.fields[counts]}"), TimeElapsedColumn(),
+                          transient=False)
     task = prog.add_task(label, total=total, counts="")
     return prog, task
 
