@@ -59,8 +59,10 @@ def test_without_a_terminal_a_plain_line_per_interval_and_the_last():
     assert all("━" not in ln for ln in lines)
 
 
-def test_on_a_terminal_it_is_the_live_bar():
+def test_on_a_terminal_or_in_a_notebook_it_is_the_live_bar():
     prog = LoggedProgress(*_columns(), console=Console(file=io.StringIO(), force_terminal=True))
+    assert not prog.plain and not prog.disable
+    prog = LoggedProgress(*_columns(), console=Console(file=io.StringIO(), force_jupyter=True))
     assert not prog.plain and not prog.disable
 
 

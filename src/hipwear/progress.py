@@ -1,10 +1,11 @@
 """Progress of the command line's long jobs (wear runs, cycles, sweeps, optimisations).
 
-rich's live bar on a terminal. Elsewhere (output redirected to a log file, a batch job on a
-cluster, a pipe) rich draws a live display only once, when it stops, so a run of hours
-would print nothing until its end: there :class:`LoggedProgress` prints a plain line of the
-same columns (the bar left out) when a task is added, when it finishes, and between at most
-every ``interval`` seconds, each line carrying the elapsed time and the ETA.
+rich's live bar on a terminal (and in a notebook). Elsewhere (output redirected to a log
+file, a batch job on a cluster, a pipe) rich draws a live display only once, when it stops,
+so a run of hours would print nothing until its end: there :class:`LoggedProgress` prints a
+plain line of the same columns (the bar left out) when a task is added, when it finishes,
+and between at most every ``interval`` seconds, each line carrying the elapsed time and the
+ETA.
 
 rich estimates a task's speed, and so its ETA, from the updates of the last
 ``speed_estimate_period`` seconds (30 s by default). A wear update at 256² takes 20–60 s, so
@@ -32,7 +33,8 @@ class LoggedProgress(Progress):
     def __init__(self, *columns: str | ProgressColumn, interval: float = LOG_INTERVAL,
                  speed_estimate_period: float = SPEED_WINDOW, **kwargs) -> None:
         super().__init__(*columns, speed_estimate_period=speed_estimate_period, **kwargs)
-        self.plain = not self.console.is_terminal
+        # a notebook keeps rich's own live display
+        self.plain = not (self.console.is_terminal or self.console.is_jupyter)
         if self.plain:
             self.disable = True  # no live display: the lines below instead
         self.interval = float(interval)
