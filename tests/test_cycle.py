@@ -187,8 +187,9 @@ def test_local_newton_steps_change_cost_not_solution(periodic):
     steps are taken, every step meets the same tolerances (run_cycle raises otherwise), and
     the films agree with the global solve's to the solver's conditioned image (1.2e-4
     measured, at two cells of 24 and 74 nm next to the boundary film, with the local matrix's
-    incomplete LU (the default) and with its exact LU alike; bounded at 2e-4, five times
-    below the periodicity tolerance). No local step stalls on this mesh, so the stall
+    incomplete LU (the default) and with its exact LU alike, and with the strongly coupled
+    cells in every local set, ``local_coupling``; bounded at 2e-4, five times below the
+    periodicity tolerance). No local step stalls on this mesh, so the stall
     rule (``local_stall_mode``, ``local_stalls``; NOTES.md) does not show here: the cycle is
     bit for bit the same under both modes (checked in session 21). Cells over
     ``local_max_fraction`` of the mesh send the
@@ -208,6 +209,8 @@ def test_local_newton_steps_change_cost_not_solution(periodic):
                          ("local", dict(local_threshold=0.01)),
                          ("local, exact LU", dict(local_threshold=0.01,
                                                   local_factorization="lu")),
+                         ("local, coupled cells too", dict(local_threshold=0.01,
+                                                           local_coupling=1e-3)),
                          ("too many cells", dict(local_threshold=0.01,
                                                  local_max_fraction=1e-9))):
             solver.settings = dataclasses.replace(original, **kw)
@@ -222,9 +225,11 @@ def test_local_newton_steps_change_cost_not_solution(periodic):
     (plain, n_plain), (local, n_local), (fallback, n_fallback) = (
         out["global"], out["local"], out["too many cells"])
     local_lu, n_local_lu = out["local, exact LU"]
+    coupled, n_coupled = out["local, coupled cells too"]
     assert n_plain == 0 == n_fallback < n_local
-    assert n_local_lu > 0
-    for cyc_ in (local, local_lu):
+    assert n_local_lu > 0 and n_coupled > 0
+    assert not np.array_equal(coupled.matvecs, local.matvecs)  # other cells, other steps
+    for cyc_ in (local, local_lu, coupled):
         np.testing.assert_allclose(cyc_.h, plain.h, rtol=2e-4)
         np.testing.assert_allclose(cyc_.h_min, plain.h_min, rtol=2e-4)
     assert np.array_equal(fallback.h, plain.h) and np.array_equal(fallback.p, plain.p)
@@ -359,6 +364,42 @@ def test_the_local_cells_grow_as_a_repeated_3x3_dilation(r):
         np.testing.assert_array_equal(cells, np.flatnonzero(ref_r.ravel()))
 
 
+def test_a_local_step_takes_the_strongly_coupled_cells_too():
+    """EHLSolver._local_cells (SolverSettings.local_coupling, session 43): the cells whose
+    residual is above the threshold and the strongly coupled cells, both grown by the halo;
+    without a cell above the threshold there is no local step, whatever the coupled cells;
+    without ``strong`` the residual's cells alone, as before session 43."""
+    from types import SimpleNamespace
+
+    from hipwear.lubrication.ehl import EHLSolver, SolverSettings, _dilate
+
+    nt, nph = 12, 15
+    st = SolverSettings(local_threshold=0.01, local_halo=1, local_max_fraction=1.0)
+    solver = SimpleNamespace(settings=st, grid=SimpleNamespace(shape=(nt, nph)), n=nt * nph)
+    thr = st.local_threshold * st.pressure_tolerance  # p_ref = 1
+    phi = np.zeros((nt, nph))
+    phi[3, 4] = 5 * thr
+    phi[3, 5] = -5 * thr
+    phi[9, 12] = 0.5 * thr  # below the threshold
+    strong = np.zeros((nt, nph), bool)
+    strong[7:9, 1:3] = True
+    strong[0, 14] = True  # a corner
+
+    def cells(phi_, strong_):
+        s_ = None if strong_ is None else strong_.ravel()
+        return EHLSolver._local_cells(solver, phi_.ravel(), 1.0, s_)  # flat, as the solver's
+
+    ref = _dilate(np.abs(phi) > thr, 1)
+    np.testing.assert_array_equal(cells(phi, None), np.flatnonzero(ref.ravel()))
+    np.testing.assert_array_equal(cells(phi, strong),
+                                  np.flatnonzero((ref | _dilate(strong, 1)).ravel()))
+    assert cells(0.5 * thr * np.ones((nt, nph)), strong) is None
+    # more than local_max_fraction of the mesh (here 32 cells of 180 against all of them):
+    # no local step
+    solver.settings = SolverSettings(local_threshold=0.01, local_max_fraction=0.25)
+    assert cells(phi, strong) is not None and cells(phi, np.ones((nt, nph), bool)) is None
+
+
 def test_local_newton_settings_are_checked_by_name():
     from hipwear.lubrication.ehl import SolverSettings
 
@@ -366,6 +407,8 @@ def test_local_newton_settings_are_checked_by_name():
                       (dict(local_halo=-1), "local_halo = -1"),
                       (dict(local_from=0), "local_from = 0"),
                       (dict(local_stalls=0), r"local_stalls = 0; must be an integer ≥ 1"),
+                      (dict(local_coupling=-1e-3), r"local_coupling = -0.001; must be a "),
+                      (dict(local_coupling=math.nan), r"local_coupling = nan; must be a "),
                       (dict(local_tail=-1.0), r"local_tail = -1.0; must be a finite"),
                       (dict(local_tail=math.inf), r"local_tail = inf; must be a finite"),
                       (dict(local_tail_stalls=-1),

@@ -31,7 +31,9 @@ pressure elsewhere held, and preconditioned by the same truncated matrix restric
 cells and factorised afresh, so that it has the iterate's own active set, which a stored
 factorisation loses. The convergence test stays on the whole mesh. A local step that does not
 halve the residual sends the rest of the step global, except near convergence, where up to
-``local_tail_stalls`` such steps are allowed (``local_tail``).
+``local_tail_stalls`` such steps are allowed (``local_tail``). An option
+(``local_coupling``) also puts the cells whose Reynolds rows the elasticity couples strongly
+into every local set.
 """
 
 from __future__ import annotations
@@ -205,6 +207,20 @@ class SolverSettings:
     # −15 %, later 256² updates +2.5 % (more products). A zero pivot, or a local GMRES that
     # fails with ILU(0), takes the exact LU
     local_factorization: str = "ilu0"
+    # an option (session 43; 0, the default, turns it off): a local step's cells also take
+    # every cell whose Reynolds row the elasticity couples strongly, |diag(B K)| >
+    # ``local_coupling`` × |diag(A)|, grown by ``local_halo`` like the rest, whatever its
+    # residual. Why: near convergence a local step solved its own rows to ≈ 5e-8 and left
+    # the residual where it was, because its pressure change pushed loaded cells of the
+    # contact just outside its set (h 80–800 nm, residual below the threshold before the
+    # step) from 1e-8 to 1–17e-6 through the elastic deformation; a tighter local GMRES
+    # changed nothing (``benchmarks/bench_local_set.py``). Measured with 1e-3 (NOTES.md,
+    # session 43): the whole 256² run 1.02e6 against 1.10e6 WU (287 914 against 336 026
+    # deformations), the 128² one −4.7 % deformations; not the default because issue 3's
+    # warm ProSim cycle at 256² then needs a 7-step re-run (its first cycle's change 1.9e-3
+    # against 1.5e-4, both inside what the load tolerance lets e drift at the light swing
+    # load), which makes that cycle 5.7× the 128² one (≤ 5× asked)
+    local_coupling: float = 0.0
 
     def __post_init__(self):
         if self.couette_scheme not in (1, 2):
@@ -221,6 +237,9 @@ class SolverSettings:
         if not (self.local_threshold >= 0 and math.isfinite(self.local_threshold)):
             raise ValueError(f"solver: local_threshold = {self.local_threshold!r}; must be a "
                              f"finite number ≥ 0 (0: no local Newton steps)")
+        if not (self.local_coupling >= 0 and math.isfinite(self.local_coupling)):
+            raise ValueError(f"solver: local_coupling = {self.local_coupling!r}; must be a "
+                             f"finite number ≥ 0 (a ratio of diagonals; 0: off)")
         if not (self.local_tail >= 0 and math.isfinite(self.local_tail)):
             raise ValueError(f"solver: local_tail = {self.local_tail!r}; must be a finite "
                              f"number ≥ 0 (a multiple of pressure_tolerance; 0: off)")
@@ -672,7 +691,10 @@ class EHLSolver:
         s_l = 1.0 / np.maximum(diag, 1e-300 + 1e-12 * diag.max())
         s_h = 1.0 / self.k_self
         coupled = np.abs(bk_diag) > 1e-4 * np.abs(a_diag)
-        jac = _Jacobian(a_st, b_st, offs_b)
+        strong = None
+        if self.settings.local_coupling > 0:
+            strong = np.abs(bk_diag) > self.settings.local_coupling * np.abs(a_diag)
+        jac = _Jacobian(a_st, b_st, offs_b, strong)
         return (s_l.reshape(p.shape), s_h), jac, coupled
 
     def _kernel_row(self, offsets: tuple) -> np.ndarray:
@@ -809,7 +831,7 @@ class EHLSolver:
             cells = None
             if (st.local_threshold > 0 and local_ok and not skip_local and not dry
                     and it >= st.local_from and st.preconditioner == "truncated"):
-                cells = self._local_cells(phi, p_ref)
+                cells = self._local_cells(phi, p_ref, jac.strong)
             if cells is not None:
                 x, n_lin, n_mv = self._local_solve(cells, matvec_rows, jac, bk, s_l, s_h, rey,
                                                    cav, con, rhs, rtol)
@@ -941,15 +963,20 @@ class EHLSolver:
                 its += sol.iterations
         return sol.x, its
 
-    def _local_cells(self, phi: np.ndarray, p_ref: float) -> np.ndarray | None:
+    def _local_cells(self, phi: np.ndarray, p_ref: float,
+                     strong: np.ndarray | None = None) -> np.ndarray | None:
         """The cells of a local Newton step: residual above ``local_threshold`` ×
-        ``pressure_tolerance`` × p_ref, grown by ``local_halo`` cells (None: too many)."""
+        ``pressure_tolerance`` × p_ref, and the cells of ``strong`` (the strongly coupled
+        ones, ``local_coupling``), grown by ``local_halo`` cells (None: no cell or too many).
+        A strongly coupled cell counts only with at least one cell above the threshold."""
         st = self.settings
         nt, nph = self.grid.shape
+        threshold = float(st.local_threshold * st.pressure_tolerance * p_ref)
+        if strong is not None and np.any(np.abs(phi) > threshold):
+            phi = np.where(strong.reshape(phi.shape), np.inf, phi)
         # np.flatnonzero(_dilate(|phi| > threshold, halo)), compiled
         cells = kernels.halo_cells(np.ascontiguousarray(phi, dtype=np.float64),
-                                   float(st.local_threshold * st.pressure_tolerance * p_ref),
-                                   nt, nph, int(st.local_halo))
+                                   threshold, nt, nph, int(st.local_halo))
         if len(cells) == 0 or len(cells) > st.local_max_fraction * self.n:
             return None
         return cells
@@ -1396,6 +1423,8 @@ class _Jacobian:
     a_st: np.ndarray
     b_st: np.ndarray
     offsets_b: tuple
+    # the strongly coupled cells of ``SolverSettings.local_coupling`` (flat; None: off)
+    strong: np.ndarray | None = None
 
     @functools.cached_property
     def a(self) -> sp.csr_matrix:
