@@ -218,8 +218,9 @@ class SolverSettings:
     # session 43): the whole 256² run 1.02e6 against 1.10e6 WU (287 914 against 336 026
     # deformations), the 128² one −4.7 % deformations; not the default because issue 3's
     # warm ProSim cycle at 256² then needs a 7-step re-run (its first cycle's change 1.9e-3
-    # against 1.5e-4, both inside what the load tolerance lets e drift at the light swing
-    # load), which makes that cycle 5.7× the 128² one (≤ 5× asked)
+    # against 1.5e-4; two converged solutions of one swing step can differ by 0.2 nm in e
+    # within the pressure tolerance, and the cycle's path carries it), which makes that
+    # cycle 5.7× the 128² one (≤ 5× asked)
     local_coupling: float = 0.0
 
     def __post_init__(self):
