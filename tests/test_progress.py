@@ -40,6 +40,20 @@ def test_the_eta_is_known_when_updates_are_slower_than_rich_s_window():
     assert str(TimeRemainingColumn().render(ours.tasks[0])) == "0:51:20"
 
 
+def test_work_done_before_the_run_does_not_shorten_the_eta():
+    # a resumed sweep counts its reused cases (an optimisation its earlier trials) in the
+    # first update: rich takes that sample as the reference of its speed only
+    clock = Clock()
+    prog = LoggedProgress(*_columns(), get_time=clock, console=Console(file=io.StringIO()))
+    task = prog.add_task("sweep", total=10)
+    prog.update(task, completed=6)
+    for _ in range(2):
+        clock.t += 100.0
+        prog.advance(task)
+    # two cases in 200 s, two left: 200 s (the six reused would make it 50 s)
+    assert str(TimeRemainingColumn().render(prog.tasks[0])) == "0:03:20"
+
+
 def test_without_a_terminal_a_plain_line_per_interval_and_the_last():
     clock = Clock()
     out = io.StringIO()

@@ -405,6 +405,10 @@ def test_cli_sweep_on_a_running_scheduler(client, tmp_path):
                                    "--scheduler", client.scheduler.address])
     assert res.exit_code == 0, res.output
     assert "2 ok (0 reused, 2 run), 0 failed, 0 invalid" in res.output
+    # no terminal: plain lines with the elapsed time and the ETA
+    lines = [ln for ln in res.output.splitlines() if ln.startswith("cases ")]
+    assert lines[-1].startswith("cases 2/2 finished 2 ok")
+    assert " elapsed " in lines[-1] and " ETA " in lines[-1]
     assert [r["status"] for r in _csv_rows(tmp_path / "o" / "summary.csv")] == ["ok", "ok"]
     bad = CliRunner().invoke(app, ["sweep", str(tmp_path / "missing.toml")])
     assert bad.exit_code == 2 and "sweep spec '" in bad.output and "not found" in bad.output

@@ -358,13 +358,17 @@ def study(
 
 
 def _sweep_progress(total: int, label: str):
-    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+    # the ETA is rich's: the speed over the last SPEED_WINDOW seconds of finished cases or
+    # trials, the first sample of the window being only its reference point, so the cases
+    # reused and the trials of earlier runs (all counted in the first update) never shorten it
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from .progress import LoggedProgress
 
     prog = LoggedProgress(TextColumn(f"[bold]{label}"), BarColumn(),
                           TextColumn("{task.completed}/{task.total} finished"),
-                          TextColumn("{task.fields[counts]}"), TimeElapsedColumn(),
+                          TextColumn("{task.fields[counts]}"), TextColumn("elapsed"),
+                          TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
                           transient=False)
     task = prog.add_task(label, total=total, counts="")
     return prog, task
