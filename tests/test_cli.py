@@ -29,6 +29,25 @@ def test_verify_json_selected_cases():
     assert all(r["pass"] for r in rows)
 
 
+def test_verify_selects_by_the_label_the_table_shows():
+    # the table's case column carries a case's label where it has one ("cycle segments"
+    # for "a ProSim cycle marched in segments"): -k takes either
+    from hipwear.verification import case_label, case_names, selected
+
+    names = case_names()
+    seg = "a ProSim cycle marched in segments"
+    assert seg in names and case_label(seg) == "cycle segments"
+    assert [n for n in names if selected(n, "cycle segments")] == [seg]
+    assert [n for n in names if selected(n, "coarse worn start")] == [
+        "a worn ProSim cycle started from the halved mesh"]
+    assert case_label("elastic/dcfft") == "elastic/dcfft"
+    assert all(selected(n, None) for n in names)
+    # the rows of the cheap cases carry their case's label
+    res = runner.invoke(app, ["verify", "--json", "-k", "model: grid"])
+    assert res.exit_code == 0, res.output
+    assert {r["case"] for r in json.loads(res.output)} == {case_label("model: grid")}
+
+
 def test_bad_config_gives_one_clear_message(tmp_path):
     cfg = tmp_path / "bad.toml"
     cfg.write_text("[bearing]\nradial_clearance = -1e-6\n")
@@ -122,7 +141,8 @@ def test_unwritable_outputs_and_unknown_cases_are_clean_errors(tmp_path):
     res = runner.invoke(app, ["write-config", "quick", "-o", str(tmp_path / "no" / "x.toml")])
     _clean_error(res, "cannot be written")
     res = runner.invoke(app, ["verify", "-k", "no-such-case"])
-    _clean_error(res, "no verification case", "elastic/dcfft")
+    _clean_error(res, "no verification case", "elastic/dcfft",
+                 "a ProSim cycle marched in segments (cycle segments)")
 
 
 def test_run_and_resume_keep_to_what_the_directory_holds(tmp_path):
@@ -149,3 +169,10 @@ def test_run_and_resume_keep_to_what_the_directory_holds(tmp_path):
     _clean_error(res, "run.json", "map_every = 0")
     res = runner.invoke(app, ["resume", str(tmp_path / "nowhere")])
     _clean_error(res, "no such directory")
+    # `run` writes run.json before scenario.toml: stopped between the two, the directory says
+    # how to start again (and is never taken for an old one, which resumes with --map-every 1)
+    early = tmp_path / "early"
+    early.mkdir()
+    save_run_options(early, map_every=3)
+    res = runner.invoke(app, ["resume", str(early)])
+    _clean_error(res, "holds no scenario.toml", "--overwrite")

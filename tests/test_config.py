@@ -372,6 +372,25 @@ def test_presets_round_trip(name, tmp_path):
     assert scenario_hash(load_scenario(tmp_path / "s.toml")) == scenario_hash(s)
 
 
+def test_a_scenario_file_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
+    # an empty scenario.toml would load as the paper preset: a write stopped half-way keeps
+    # the file it replaces
+    import os
+
+    path = tmp_path / "scenario.toml"
+    save_scenario(preset("quick"), path)
+    before = path.read_bytes()
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt("killed mid-write")
+
+    monkeypatch.setattr(os, "replace", boom)
+    with pytest.raises(KeyboardInterrupt):
+        save_scenario(preset("paper"), path)
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["scenario.toml"]  # no temporary left
+
+
 _pos = dict(allow_nan=False, allow_infinity=False)
 
 

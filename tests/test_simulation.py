@@ -298,6 +298,38 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, tiny_run):
     # a finished run is not redone
     res2 = subprocess.run(exe + ["resume", str(out)], capture_output=True, text=True)
     assert res2.returncode == 0 and "already finished" in res2.stdout
+    # a run stopped while it wrote its outputs: resume writes them again from the finished
+    # checkpoint (and clears the temporaries a kill leaves)
+    (out / "history.csv").unlink()
+    (out / "fig5_wear_maps.png").unlink()
+    (out / ".checkpoint.npz.x1y2z3.tmp").write_bytes(b"")
+    res3 = subprocess.run(exe + ["resume", str(out)], capture_output=True, text=True)
+    assert res3.returncode == 0, res3.stderr
+    assert "lacks history.csv, fig5_wear_maps.png" in res3.stderr
+    assert (out / "history.csv").exists() and (out / "fig5_wear_maps.png").exists()
+    assert not list(out.glob(".*.tmp"))
+    with xr.open_dataset(out / "result.nc", engine="h5netcdf") as ds:
+        assert np.array_equal(ds["total_volume"].values, ref_vols)
+
+
+def test_a_run_s_result_file_is_written_last(tmp_path, tiny_run, monkeypatch):
+    # a directory with result.nc holds all of a finished run's outputs (runs.py)
+    import hipwear.plots as plots
+    from hipwear.runs import finish_run, missing_outputs
+
+    sc, sim, st = tiny_run
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt("killed while drawing")
+
+    monkeypatch.setattr(plots, "plot_step_wear", boom)
+    with pytest.raises(KeyboardInterrupt):
+        finish_run(sim.model, sim, st, tmp_path)
+    assert (tmp_path / "history.csv").exists() and not (tmp_path / "result.nc").exists()
+    assert "result.nc" in missing_outputs(tmp_path)
+    monkeypatch.undo()
+    finish_run(sim.model, sim, st, tmp_path)
+    assert missing_outputs(tmp_path) == []
 
 
 def test_dry_archard_rate_is_nearly_constant_and_lubricated_runs_in():

@@ -69,15 +69,17 @@ def _load(config: Path | None, preset: str | None):
 def verify(
     json_out: bool = typer.Option(False, "--json", help="Print the table as a JSON list."),
     select: str | None = typer.Option(None, "--select", "-k",
-                                      help="Only cases whose name contains this."),
+                                      help="Only cases whose name, or label in the "
+                                      "table's case column, contains this."),
 ) -> None:
     """Run the verification ladder (DESIGN §5) and print case, quantity, reference, value,
     relative error, tolerance and pass. Exit status 1 when any case fails."""
-    from .verification import case_names, rows_to_table, run_all
+    from .verification import case_label, case_names, rows_to_table, run_all, selected
 
-    if select and not any(select in name for name in case_names()):
-        _fail(f"-k {select!r}: no verification case's name contains it; the cases: "
-              + ", ".join(case_names()))
+    if select and not any(selected(name, select) for name in case_names()):
+        _fail(f"-k {select!r}: no verification case's name or label contains it; the cases: "
+              + ", ".join(name if case_label(name) == name else f"{name} ({case_label(name)})"
+                          for name in case_names()))
     rows = run_all(select)
     if json_out:
         typer.echo(json.dumps([r.to_dict() for r in rows], indent=1, default=float))
@@ -194,7 +196,7 @@ def run(
     """A wear simulation to the total cycles (Eq. 4–12): checkpoints after every update, then
     the result file (NetCDF), the scalar history (CSV) and Figs. 3, 4, 5–6 and 7."""
     from .config import save_scenario
-    from .runs import RUN_FIGURES, RUN_FILES, save_run_options
+    from .runs import RUN_FIGURES, RUN_FILES, remove_stale_temporaries, save_run_options
 
     scenario = _load(config, preset)
     _out_dir(out, create=False)
@@ -209,8 +211,11 @@ def run(
     for name in RUN_FILES + RUN_FIGURES:
         if (out / name).exists():
             (out / name).unlink()
-    save_scenario(scenario, out / "scenario.toml")
+    remove_stale_temporaries(out)
+    # run.json first: a directory with scenario.toml and no run.json is one written before
+    # run.json existed, which resume takes as --map-every 1 (runs.py)
     save_run_options(out, map_every=map_every)
+    save_scenario(scenario, out / "scenario.toml")
     _execute(scenario, out, map_every=map_every, serial=serial)
 
 
@@ -248,9 +253,12 @@ def resume(
     if not run_dir.exists():
         _fail(f"{run_dir}: no such directory")
     if not cfg.exists():
+        if (run_dir / "run.json").exists():
+            _fail(f"{run_dir} holds no scenario.toml: its run was stopped before it began; "
+                  f"start it again with `hipwear run CONFIG -o {run_dir} --overwrite`")
         _fail(f"{run_dir} is not a run directory (no scenario.toml)")
     scenario = _load(cfg, None)
-    from .runs import RunFileError, load_run_options
+    from .runs import RunFileError, load_run_options, missing_outputs, remove_stale_temporaries
 
     try:
         started = load_run_options(run_dir).get("map_every")
@@ -272,9 +280,16 @@ def resume(
             state = load_checkpoint(ck, scenario_hash(scenario))
         except CheckpointError as exc:
             _fail(str(exc))
-        if state.finished and (run_dir / "result.nc").exists():
-            typer.echo(f"{run_dir}: the run is already finished ({state.cycles_done} cycles)")
-            return
+        if state.finished:
+            missing = missing_outputs(run_dir)
+            if not missing:
+                typer.echo(f"{run_dir}: the run is already finished ({state.cycles_done} "
+                           "cycles)")
+                return
+            # stopped while it wrote its outputs: they are written again from the checkpoint
+            typer.echo(f"{run_dir}: the run is finished but lacks {', '.join(missing)}; "
+                       "writing its outputs", err=True)
+    remove_stale_temporaries(run_dir)
     _execute(scenario, run_dir, state, map_every=map_every, serial=serial)
 
 

@@ -3,12 +3,19 @@
 The file side of :mod:`hipwear.simulation` (which stays free of files): used by
 ``hipwear run``, ``hipwear resume`` and the studies. Layout of a run directory::
 
-    scenario.toml    the validated scenario (written before the first update)
-    checkpoint.npz   the state after the last finished update (atomic)
-    result.nc        the result dataset (NetCDF4), written when the run finishes
-    history.csv      the scalar history per update
     run.json         the options the run was started with (``hipwear run --map-every``)
+    scenario.toml    the validated scenario (written before the first update, after run.json)
+    checkpoint.npz   the state after the last finished update
+    history.csv      the scalar history per update
     fig*.png         Figs. 3, 4, 5–6 and 7 of the run
+    result.nc        the result dataset (NetCDF4), written last when the run finishes
+
+Every file but the figures is written atomically (:func:`~hipwear.results.atomic_write`), and
+the result file comes last: a directory with ``result.nc`` holds all of a finished run's
+outputs, and one killed while finishing has none, so ``hipwear resume`` writes them again
+from the finished checkpoint (:func:`missing_outputs`). The temporaries a kill leaves behind
+(``.NAME.*.tmp``) are removed by the next ``run --overwrite`` or ``resume``
+(:func:`remove_stale_temporaries`).
 """
 
 from __future__ import annotations
@@ -17,8 +24,8 @@ from pathlib import Path
 
 from .config import Scenario, scenario_hash
 
-__all__ = ["RUN_FIGURES", "RUN_FILES", "finish_run", "load_run_options", "run_in_directory",
-           "RunFileError", "save_run_options"]
+__all__ = ["RUN_FIGURES", "RUN_FILES", "finish_run", "load_run_options", "missing_outputs",
+           "remove_stale_temporaries", "run_in_directory", "RunFileError", "save_run_options"]
 
 RUN_FILES = ("scenario.toml", "checkpoint.npz", "result.nc", "history.csv", "run.json")
 RUN_FIGURES = ("fig3_volumes.png", "fig4_wear_rate.png", "fig5_wear_maps.png",
@@ -59,20 +66,41 @@ class RunFileError(ValueError):
     """A run directory's own file is damaged."""
 
 
+def missing_outputs(out: Path) -> list[str]:
+    """The outputs of a finished run (``result.nc``, ``history.csv``, the figures) that
+    ``out`` lacks."""
+    return [name for name in ("result.nc", "history.csv", *RUN_FIGURES)
+            if not (Path(out) / name).exists()]
+
+
+def remove_stale_temporaries(out: Path) -> list[str]:
+    """Remove the temporaries of :func:`~hipwear.results.atomic_write` (``.NAME.*.tmp``, for
+    the run's own files) that a killed process left in ``out``; returns their names. Only
+    for a directory no other process is writing to."""
+    gone = []
+    for name in RUN_FILES + RUN_FIGURES:
+        for tmp in Path(out).glob(f".{name}.*.tmp"):
+            tmp.unlink(missing_ok=True)
+            gone.append(tmp.name)
+    return gone
+
+
 def finish_run(model, sim, state, out: Path) -> Path:
-    """Write the result file, the scalar history and the figures of a finished run."""
+    """Write the scalar history, the figures and, last, the result file of a finished run
+    (module docstring: a directory with ``result.nc`` holds them all)."""
     from .plots import plot_step_wear, plot_volumes, plot_wear_maps, plot_wear_rate
-    from .results import history_csv, simulation_dataset, write_dataset
+    from .results import atomic_write, history_csv, simulation_dataset, write_dataset
 
     ds = simulation_dataset(model, state, sim.cup_sampler)
-    path = write_dataset(ds, out / "result.nc")
-    (out / "history.csv").write_text(history_csv(ds))
+    text = history_csv(ds)
+    atomic_write(out / "history.csv", lambda tmp: Path(tmp).write_text(text))
     label = model.scenario.name or "run"
     plot_volumes([ds], [label], out / RUN_FIGURES[0])
     plot_wear_rate([ds], [label], out / RUN_FIGURES[1])
     plot_wear_maps(ds, out / RUN_FIGURES[2],
                    section_phi_deg=90.0 + model.scenario.bearing.inclination_deg)
     plot_step_wear(ds, out / RUN_FIGURES[3])
+    path = write_dataset(ds, out / "result.nc")
     return path
 
 

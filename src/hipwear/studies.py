@@ -124,7 +124,7 @@ def run_metrics(ds, inclination_deg: float) -> dict:
 def execute_run(scenario: Scenario, directory: Path, label: str,
                 runner: Callable[[Scenario, Path], None]) -> RunOutcome:
     """Run ``scenario`` in ``directory`` (or read it back if it finished there before)."""
-    from .results import read_dataset
+    from .results import atomic_write, read_dataset
 
     directory.mkdir(parents=True, exist_ok=True)
     done = directory / "result.nc"
@@ -136,7 +136,9 @@ def execute_run(scenario: Scenario, directory: Path, label: str,
                 if (directory / name).exists():
                     (directory / name).unlink()
         save_scenario(scenario, directory / "scenario.toml")
-        stamp.write_text(h + "\n")
+        if not (stamp.exists() and stamp.read_text().strip() == h):
+            # atomic: an empty stamp read back after a kill would discard the checkpoint
+            atomic_write(stamp, lambda tmp: Path(tmp).write_text(h + "\n"))
         runner(scenario, directory)
     ds = read_dataset(done)
     return RunOutcome(label, scenario, directory, ds,

@@ -601,8 +601,14 @@ def run_case(scenario_toml_text: str, case_dir: str, figures: bool = False,
                 for name in ("checkpoint.npz", "result.nc", "metrics.json", "error.json"):
                     with contextlib.suppress(FileNotFoundError):
                         (d / name).unlink()
-            (d / "scenario.toml").write_text(dump_scenario(sc), encoding="utf-8")
-            stamp.write_text(h + "\n")
+            from .results import atomic_write
+
+            text = dump_scenario(sc)
+            atomic_write(d / "scenario.toml", lambda tmp: Path(tmp).write_text(
+                text, encoding="utf-8"))
+            if not (stamp.exists() and stamp.read_text().strip() == h):
+                # atomic: an empty stamp read back after a kill would discard the checkpoint
+                atomic_write(stamp, lambda tmp: Path(tmp).write_text(h + "\n"))
             try:
                 _simulate(sc, d, h, figures, map_every)
                 from .results import read_dataset

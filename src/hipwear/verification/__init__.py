@@ -60,11 +60,18 @@ Case = Callable[[], list[Row]]
 CASES: list[tuple[str, Case]] = []
 
 
-def register(name: str) -> Callable[[Case], Case]:
-    """Decorator adding a case to the ladder under ``name``."""
+#: the label a case's rows carry in the table's ``case`` column, where it is not its name
+LABELS: dict[str, str] = {}
+
+
+def register(name: str, label: str | None = None) -> Callable[[Case], Case]:
+    """Decorator adding a case to the ladder under ``name``; ``label``: the shorter name its
+    rows carry in the table (``hipwear verify -k`` selects by either)."""
 
     def deco(fn: Case) -> Case:
         CASES.append((name, fn))
+        if label is not None:
+            LABELS[name] = label
         return fn
 
     return deco
@@ -104,11 +111,22 @@ def case_names() -> list[str]:
     return [name for name, _ in _ordered_cases()]
 
 
+def case_label(name: str) -> str:
+    """What the rows of case ``name`` carry in the table's ``case`` column."""
+    return LABELS.get(name, name)
+
+
+def selected(name: str, select: str | None) -> bool:
+    """Whether ``select`` picks case ``name``: it is part of the name or of the case's label
+    (the table's ``case`` column)."""
+    return not select or select in name or select in case_label(name)
+
+
 def run_all(select: str | None = None) -> list[Row]:
-    """Run every registered case (or those whose name contains ``select``)."""
+    """Run every registered case (or those whose name or label contains ``select``)."""
     rows: list[Row] = []
     for name, fn in _ordered_cases():
-        if select and select not in name:
+        if not selected(name, select):
             continue
         try:
             rows.extend(fn())

@@ -52,7 +52,7 @@ def squeeze_film_solution(n: int, eps_ratio: float = 0.5, radius: float = 0.018,
     return g, p, p_ref, w_num, w_ref
 
 
-@register("squeeze film (rigid, isoviscous)")
+@register("squeeze film (rigid, isoviscous)", label="squeeze film")
 def case_squeeze_film() -> list[Row]:
     rows = []
     errs = []
@@ -107,7 +107,7 @@ def couette_transport_error(n: int, scheme: int, radius: float = 0.018,
     return float(np.sum(np.abs(num - exact)[inner] * a) / np.sum(np.abs(exact)[inner] * a))
 
 
-@register("Couette term: order of accuracy")
+@register("Couette term: order of accuracy", label="Couette term")
 def case_couette_order() -> list[Row]:
     """Observed L1 order of the discrete ∇·(h v) of both Couette schemes (64² → 128²) against
     the closed form of :func:`couette_transport_error`: 1.00 and 1.95 measured (0.97–1.00 and
@@ -211,7 +211,7 @@ def hertz_contact(load: float, r_x: float, modulus: float) -> tuple[float, float
     return a, 3.0 * load / (2.0 * np.pi * a * a)
 
 
-@register("dry contact and its low-speed EHL limit")
+@register("dry contact and its low-speed EHL limit", label="dry contact")
 def case_dry_contact() -> list[Row]:
     rows = []
     n, w = 96, 3000.0
@@ -312,7 +312,7 @@ def couette_scheme_table(sizes=(96, 128, 192), cases=HD_CASES[1::2],
     return out
 
 
-@register("steady EHL vs Hamrock-Dowson")
+@register("steady EHL vs Hamrock-Dowson", label="steady EHL")
 def case_hamrock_dowson() -> list[Row]:
     """The steady cases whose contact 96² resolves (300 N, 1000 N: the 96² films are within
     3.5 % of their 192² ones). At 3 kN (Moes M ≈ 500) the 96² central film is still ≈ 15 %
@@ -395,7 +395,7 @@ def _rerun_rows(model, cyc) -> list[Row]:
     ]
 
 
-@register("invariants of a ProSim cycle")
+@register("invariants of a ProSim cycle", label="ProSim cycle")
 def case_cycle_invariants() -> list[Row]:
     model, cyc = prosim_cycle_invariants()
     hb = model.scenario.wear.boundary_film
@@ -447,7 +447,7 @@ def _worn_prosim():
     return model, cyc, worn, exact, depth, model.grid.cell_areas()
 
 
-@register("a ProSim cycle marched in segments")
+@register("a ProSim cycle marched in segments", label="cycle segments")
 def case_cycle_segments() -> list[Row]:
     """numerics.cycle_segments (lubrication.cycle.run_segmented_cycle): after a wear-like
     change of the surfaces (the cycle's own wear pattern, 200 nm deep), the cycle marched in
@@ -494,7 +494,7 @@ def case_cycle_segments() -> list[Row]:
     return rows
 
 
-@register("a worn ProSim cycle started from the halved mesh")
+@register("a worn ProSim cycle started from the halved mesh", label="coarse worn start")
 def case_coarse_worn_cycle() -> list[Row]:
     """simulation.coarse_worn_cycle, the start of a running-in wear update: the worn cycle of
     the segments case (32², 20 steps) started from its own periodic cycle on the 16² mesh
