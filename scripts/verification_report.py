@@ -29,7 +29,7 @@ second-order upwind); the "limit" rows are Richardson extrapolations from the th
 meshes with the observed order.
 
 * **Grid convergence.** Where the contact is large compared with the cell (300 N, 1000 N)
-  the central film converges at the scheme's order (observed 1.95–1.97 from 128² to 256²):
+  the central film converges at the scheme's order (observed 1.95–1.99 from 128² to 256²):
   at 256² it is within 0.2–0.6 % of its limit, at 96² within 1.4–4.4 %. At 3 kN (Moes
   M ≈ 500) the inlet and the side lobes are a few cells wide: the whole contact sits on the
   1 nm boundary film at 64², h_c is 16 % below its limit at 96² and 3 % at 256² (observed
@@ -42,14 +42,14 @@ meshes with the observed order.
   So the gap is **not** the conformal geometry (a/R ≈ 0.35) but the regime: these contacts
   are isoviscous and extremely elastic (Moes M = 17–540), where the formula's central-film
   fit is weakest. Inside the range the formula was fitted on (ball on a plane, M ≈ 1.5, the
-  last row of the `hipwear verify` table) the same solver gives h_c within 7 % of it. Nothing
-  was tuned.
+  last row of the `steady EHL` case in the `hipwear verify` table) the same solver gives
+  h_c within 7 % of it. Nothing was tuned.
 """
 
 SCHEME_DISCUSSION = """The first-order scheme approaches from above and slowly: at 256² its
-central film is still 3.6–8.7 % thicker than the second-order limit (36.04 against 33.15 nm,
-78.77 against 74.04, 34.49 against 31.67, 295.75 against 285.49), and it changes by only
-0.1–0.4 % from 96² to 128² at 3 kN, which looked like convergence and is not. Its numerical
+central film is still 3.6–8.9 % thicker than the second-order limit (36.04 against 33.15 nm,
+78.77 against 74.03, 34.49 against 31.67, 295.75 against 285.49), and it changes by only
+0.2 % from 96² to 128² at 3 kN, which looked like convergence and is not. Its numerical
 diffusion thickens the film. In the transient ProSim cycle with the Cross fluid the same bias
 is larger (12 % in the mean per-step minimum film at 256², `examples/reference/couette-scheme/`)
 and the λ^−2.24 wear law amplifies it, which is why the second-order scheme is the default
