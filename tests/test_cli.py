@@ -48,6 +48,26 @@ def test_verify_selects_by_the_label_the_table_shows():
     assert {r["case"] for r in json.loads(res.output)} == {case_label("model: grid")}
 
 
+def test_a_load_that_pulls_the_head_out_is_a_clean_error(tmp_path):
+    # the example gait with its x and y loads negated points out of the cup at every step:
+    # no pressure p ≥ 0 can carry it (model._check_loads_push), said before any solve
+    lines = []
+    for ln in (ROOT / "examples" / "gait_example.csv").read_text().splitlines():
+        if ln and ln[0].isdigit():
+            f = ln.split(",")
+            f[1], f[2] = repr(-float(f[1])), repr(-float(f[2]))
+            ln = ",".join(f)
+        lines.append(ln)
+    (tmp_path / "pull.csv").write_text("\n".join(lines) + "\n")
+    cfg = tmp_path / "pull.toml"
+    cfg.write_text('[gait]\nkind = "csv"\nfile = "pull.csv"\n'
+                   "[numerics]\nn_theta = 16\nn_phi = 16\nsteps_per_cycle = 8\n")
+    for cmd in ("cycle", "run"):
+        res = runner.invoke(app, [cmd, str(cfg), "--preset", "quick", "-o",
+                                  str(tmp_path / cmd)])
+        _clean_error(res, "points out of the cup", "must be > 0", "gait.load_frame")
+
+
 def test_bad_config_gives_one_clear_message(tmp_path):
     cfg = tmp_path / "bad.toml"
     cfg.write_text("[bearing]\nradial_clearance = -1e-6\n")
@@ -176,3 +196,92 @@ def test_run_and_resume_keep_to_what_the_directory_holds(tmp_path):
     save_run_options(early, map_every=3)
     res = runner.invoke(app, ["resume", str(early)])
     _clean_error(res, "holds no scenario.toml", "--overwrite")
+
+
+def test_outputs_that_cannot_be_written_are_refused_before_any_work(tmp_path, monkeypatch):
+    # as root chmod does not stop a write: the probe file's creation is made to fail instead
+    import tempfile
+
+    real = tempfile.TemporaryFile
+
+    def denied(*a, dir=None, **k):
+        if dir is not None and Path(dir).resolve().is_relative_to(tmp_path / "ro"):
+            raise PermissionError(13, "Permission denied")
+        return real(*a, dir=dir, **k)
+
+    (tmp_path / "ro").mkdir()
+    monkeypatch.setattr(tempfile, "TemporaryFile", denied)
+    for args in (["run", "--preset", "quick", "-o", str(tmp_path / "ro")],
+                 ["cycle", "--preset", "quick", "-o", str(tmp_path / "ro")],
+                 ["convergence", "--grid", "16", "-o", str(tmp_path / "ro" / "c")],
+                 ["resume", str(tmp_path / "ro")]):
+        res = runner.invoke(app, args)
+        _clean_error(res, "cannot be written (Permission denied)")
+    assert list((tmp_path / "ro").iterdir()) == []
+
+
+def test_resume_takes_only_what_hipwear_run_began(tmp_path):
+    from hipwear.config import preset, save_scenario
+    from hipwear.runs import save_run_options
+
+    # another command's output with a scenario beside it is not turned into a run
+    cyc = tmp_path / "cyc"
+    cyc.mkdir()
+    save_scenario(preset("quick"), cyc / "scenario.toml")
+    (cyc / "cycle.nc").write_bytes(b"")
+    res = runner.invoke(app, ["resume", str(cyc)])
+    _clean_error(res, "not a run begun by `hipwear run`", "hipwear cycle")
+    assert not (cyc / "checkpoint.npz").exists()
+    # a checkpoint that is not one: said so, with the way out (not numpy's pickle advice)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    save_scenario(preset("quick"), bad / "scenario.toml")
+    save_run_options(bad, map_every=1)
+    (bad / "checkpoint.npz").write_bytes(bytes(range(256)) * 40)
+    res = runner.invoke(app, ["resume", str(bad)])
+    _clean_error(res, "is not a checkpoint (not an .npz archive)", "--overwrite")
+    assert "pickle" not in res.output
+
+
+def test_a_failed_first_update_says_none_finished(tmp_path, monkeypatch):
+    import hipwear.runs
+    from hipwear.lubrication.ehl import ConvergenceError
+
+    def fails(*a, **k):
+        raise ConvergenceError("EHL step did not converge", [1.0, 0.5], {})
+
+    monkeypatch.setattr(hipwear.runs, "run_in_directory", fails)
+    res = runner.invoke(app, ["run", "--preset", "quick", "-o", str(tmp_path / "r")])
+    assert res.exit_code == 3 and "No update finished." in res.output
+    assert "finished updates are kept" not in res.output
+
+
+def test_convergence_lists_and_write_config_refuse_what_would_mislead(tmp_path):
+    out = tmp_path / "conv"
+    for args, fragments in ((["--grid", "16,16"], ["16 is given twice", "distinct"]),
+                            (["--steps", "8,16,8"], ["8 is given twice"]),
+                            (["--grid", ",,"], ["--grid ',,': no values"])):
+        res = runner.invoke(app, ["convergence", "--preset", "quick", "-o", str(out)] + args)
+        _clean_error(res, *fragments)
+        assert not out.exists()
+    cfg = tmp_path / "mine.toml"
+    cfg.write_text("# my own scenario\n")
+    res = runner.invoke(app, ["write-config", "quick", "-o", str(cfg)])
+    _clean_error(res, "exists", "--overwrite")
+    assert cfg.read_text() == "# my own scenario\n"
+    res = runner.invoke(app, ["write-config", "quick", "-o", str(cfg), "--overwrite"])
+    from hipwear.config import preset
+
+    assert res.exit_code == 0 and load_scenario(cfg) == preset("quick")
+
+
+def test_a_sweep_dry_run_with_an_invalid_case_exits_1(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\npreset = "quick"\n[parameters]\n'
+                    '"bearing.radial_clearance" = [20e-6, -25e-6]\n')
+    res = runner.invoke(app, ["sweep", str(spec), "--dry-run"])
+    assert res.exit_code == 1 and "1 invalid" in res.output
+    spec.write_text('[sweep]\npreset = "quick"\n[parameters]\n'
+                    '"bearing.radial_clearance" = [20e-6, 25e-6]\n')
+    res = runner.invoke(app, ["sweep", str(spec), "--dry-run"])
+    assert res.exit_code == 0 and "0 invalid" in res.output

@@ -160,6 +160,23 @@ def test_csv_example_resolves_the_file_against_the_config():
     assert s.gait.read().time.shape == (21,)
 
 
+def test_a_csv_gait_s_period_too_long_names_the_file(tmp_path):
+    # the period comes from the file's time column: the error says so (not "gait.period")
+    lines = []
+    for ln in (EXAMPLES / "gait_example.csv").read_text().splitlines():
+        if ln and ln[0].isdigit():
+            f = ln.split(",")
+            f[0] = repr(float(f[0]) * 1000)
+            ln = ",".join(f)
+        lines.append(ln)
+    (tmp_path / "long.csv").write_text("\n".join(lines) + "\n")
+    cfg = tmp_path / "long.toml"
+    cfg.write_text('[gait]\nkind = "csv"\nfile = "long.csv"\n')
+    with pytest.raises(ConfigError, match=r"gait\.file = .*long\.csv'?: its time column spans "
+                       r"1000\.0 s \(the period\); allowed: at most 100"):
+        load_scenario(cfg)
+
+
 def test_empty_file_means_defaults(tmp_path):
     p = tmp_path / "empty.toml"
     p.write_text("")

@@ -184,6 +184,13 @@ def test_optimize_spec_checks_every_end_of_its_ranges():
         spec(parameters={"bearing.radial_clearance": {"low": -20e-6, "high": 40e-6}})
     with pytest.raises(ConfigError, match=r"wear.roughness = 'x', a choice"):
         spec(parameters={"wear.roughness": {"choices": [20e-9, "x"]}})
+    # a middle out of bounds too: the end the spec wrote is named, not the midpoint
+    with pytest.raises(ConfigError, match=r"bearing.radial_clearance = -3e-05, an end of the "
+                                          r"range \(low\)"):
+        spec(parameters={"bearing.radial_clearance": {"low": -30e-6, "high": 20e-6}})
+    with pytest.raises(ConfigError, match=r"bearing.radial_clearance = 0.005, an end of the "
+                                          r"range \(high\)"):
+        spec(parameters={"bearing.radial_clearance": {"low": 20e-6, "high": 5e-3}})
 
 
 def test_gathering_synthetic_records_with_table_values():
@@ -267,6 +274,8 @@ def test_sweep_equals_serial_runs_and_failures_stay_per_case(client, tmp_path):
     rows = _csv_rows(tmp_path / "sw" / "summary.csv")
     assert [r["status"] for r in rows] == status
     assert "ConvergenceError" in rows[1]["error_type"] and "boundary_film" in rows[4]["error"]
+    # a case that did not finish has no metric values (not "nan")
+    assert all((r["total_volume"] == "") == (r["status"] != "ok") for r in rows)
 
     # the same cases run serially in this process give exactly the same numbers (the solver
     # is deterministic and a worker's one thread changes no summation order). This needs the

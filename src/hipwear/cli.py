@@ -41,16 +41,33 @@ def _fail(message: str, code: int = 2) -> None:
 
 def _out_dir(out: Path, option: str = "-o", create: bool = True) -> Path:
     """``out`` as an output directory, created now unless not ``create`` (before any
-    computing): a clean error when it is a file or cannot be made."""
+    computing): a clean error when it is a file, cannot be made or cannot be written."""
     if out.exists() and not out.is_dir():
         _fail(f"{option} {out}: exists and is not a directory; give a directory")
-    if not create:
-        return out
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        _fail(f"{option} {out}: cannot create the directory ({exc.strerror})")
+    if create:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            _fail(f"{option} {out}: cannot create the directory ({exc.strerror})")
+    _writable(out, option)
     return out
+
+
+def _writable(out: Path, option: str) -> None:
+    """Fail cleanly unless a file can be made in the directory ``out`` (or, where it does
+    not exist yet, in the nearest folder above it that does, where it would be made):
+    what permission bits alone do not tell (another owner, a read-only file system)."""
+    import tempfile
+
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as exc:
+        what = "the directory" if probe == out else f"{probe}, where it would be made,"
+        _fail(f"{option} {out}: {what} cannot be written ({exc.strerror or exc})")
 
 
 def _load(config: Path | None, preset: str | None):
@@ -141,6 +158,7 @@ def cycle(
     A constant gait makes it a steady solve (e.g. examples/steady.toml). On meshes of 96
     cells per direction and more, the cycle starts from the periodic cycle of the mesh halved
     (itself started so), as the first update of a wear run does."""
+    from .config import ConfigError
     from .lubrication.ehl import ConvergenceError
     from .model import build_model
     from .plots import plot_cycle, plot_film_contours, plot_gait, plot_ml_section
@@ -149,7 +167,10 @@ def cycle(
 
     scenario = _load(config, preset)
     _out_dir(out)
-    model = build_model(scenario)
+    try:
+        model = build_model(scenario)
+    except ConfigError as exc:
+        _fail(str(exc))
     s = model.samples
     prog, task = _progress_bar(s.n_steps, "cycle steps")
     done: dict[str, int] = {}
@@ -220,14 +241,19 @@ def run(
 
 
 def _execute(scenario, out: Path, state=None, map_every: int = 1, serial: bool = False) -> None:
+    from .config import ConfigError
     from .lubrication.ehl import ConvergenceError
     from .runs import run_in_directory
 
     try:
         state = run_in_directory(scenario, out, state=state, map_every=map_every,
                                  processes=not serial)
+    except ConfigError as exc:  # what only the built model can tell (model.build_model)
+        _fail(str(exc))
     except ConvergenceError as exc:
-        _fail(f"{exc}\nThe finished updates are kept in {out / 'checkpoint.npz'}.", 3)
+        ck = out / "checkpoint.npz"
+        _fail(f"{exc}\n" + (f"The finished updates are kept in {ck}." if ck.exists()
+                            else "No update finished."), 3)
     r = state.records[-1]
     typer.echo(f"done: {state.cycles_done} cycles in {state.seconds:.1f} s; total wear "
                f"{(r['cup_volume'] + r['head_volume']) * 1e9:.4f} mm³ (cup "
@@ -252,6 +278,9 @@ def resume(
     cfg = run_dir / "scenario.toml"
     if not run_dir.exists():
         _fail(f"{run_dir}: no such directory")
+    if not run_dir.is_dir():
+        _fail(f"{run_dir}: not a directory; give a run directory written by `hipwear run`")
+    _writable(run_dir, "resume")
     if not cfg.exists():
         if (run_dir / "run.json").exists():
             _fail(f"{run_dir} holds no scenario.toml: its run was stopped before it began; "
@@ -273,13 +302,21 @@ def resume(
         map_every = started
     ck = run_dir / "checkpoint.npz"
     if not ck.exists():
+        if not (run_dir / "run.json").exists():
+            # not begun by `hipwear run` (which writes run.json first): another command's
+            # output with a scenario beside it, which must not turn into a run unasked
+            what = (" (cycle.nc: the output of `hipwear cycle`)"
+                    if (run_dir / "cycle.nc").exists() else "")
+            _fail(f"{run_dir} holds no checkpoint and no run.json: not a run begun by "
+                  f"`hipwear run`{what}; start one with `hipwear run CONFIG -o DIR`")
         typer.echo(f"{run_dir}: no checkpoint yet; starting from the beginning", err=True)
         state = None
     else:
         try:
             state = load_checkpoint(ck, scenario_hash(scenario))
         except CheckpointError as exc:
-            _fail(str(exc))
+            _fail(str(exc) + (f"; it is damaged: start the run again with `hipwear run "
+                              f"CONFIG -o {run_dir} --overwrite`" if exc.damaged else ""))
         if state.finished:
             missing = missing_outputs(run_dir)
             if not missing:
@@ -310,7 +347,7 @@ def study(
 
     Writes both NetCDF result files, fit.json, summary.json, the figures and report.html.
     A stopped study resumes: finished runs are read back, an unfinished one continues."""
-    from .config import dump_scenario
+    from .config import ConfigError, dump_scenario
     from .lubrication.ehl import ConvergenceError
     from .model import gait_samples
     from .plots import (
@@ -334,6 +371,8 @@ def study(
 
     try:
         res = preworn_study(base, out, runner, with_dry=dry, log=typer.echo)
+    except ConfigError as exc:
+        _fail(str(exc))
     except ConvergenceError as exc:
         _fail(f"{exc}\nFinished runs and checkpoints are kept in {out}; rerun to continue.", 3)
     runs = res["runs"]
@@ -413,7 +452,8 @@ def sweep(
 
     Gathers one NetCDF dataset whose dimensions are the swept parameters (sweep.nc) and a CSV
     summary (one row per case); each case runs in DIR/cases/<hash12>/. Re-running the same
-    spec skips finished cases. Exit status 1 when a case failed or was invalid."""
+    spec skips finished cases. Exit status 1 when a case failed or was invalid (with
+    --dry-run: when a case is invalid)."""
     from .config import ConfigError
     from .sweep import load_sweep_spec, run_sweep
 
@@ -433,6 +473,8 @@ def sweep(
         for c in cases:
             vals = ", ".join(f"{k} = {v!r}" for k, v in c.values.items())
             typer.echo(f"  case {c.index}: {c.key or 'invalid'}  {vals}")
+        if bad:  # as the sweep itself would end
+            raise typer.Exit(1)
         return
     _out_dir(out)
     prog, task = _sweep_progress(len(cases), "cases")
@@ -583,7 +625,13 @@ def convergence(
             if not (math.isfinite(x) and x == int(x)):
                 _fail(f"--{name} {text!r}: {v!r} is not an integer; expected comma-separated "
                       "integers, e.g. 32,48,64")
+            if int(x) in vals:
+                _fail(f"--{name} {text!r}: {int(x)} is given twice; give distinct values "
+                      "(a repeated one would show a change of 0 %)")
             vals.append(int(x))
+        if text.strip() and not vals:
+            _fail(f"--{name} {text!r}: no values; expected comma-separated integers, e.g. "
+                  "32,48,64")
         return tuple(vals)
 
     base = _load(config, preset or (None if config else "quick"))
@@ -627,11 +675,15 @@ def config_reference_cmd(
 def write_config(
     preset: str = typer.Argument("paper", help="paper | quick"),
     out: Path = typer.Option(Path("scenario.toml"), "-o", "--out"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing file."),
 ) -> None:
     """Write a preset as a TOML file to start a scenario from."""
     from .config import ConfigError, save_scenario
 
     scenario = _load(None, preset)
+    if out.exists() and not overwrite:
+        # a scenario file is the user's own work: not replaced unasked
+        _fail(f"-o {out}: exists; pass --overwrite to replace it, or choose another file")
     try:
         save_scenario(scenario, out)
     except ConfigError as exc:

@@ -593,6 +593,13 @@ class CsvGait(_Model):
             data, table = _read_checked(data, info, read_gait_csv)
             resolved = data["file"]
             p = data.get("period", _MISSING)
+            if not table.period <= _PERIOD["le"]:
+                # the period comes from the file: say so, not only "gait.period"
+                raise _FieldProblem(
+                    "file", resolved,
+                    f"its time column spans {table.period!r} s (the period); allowed: at most "
+                    f"{_PERIOD['le']!r} s",
+                )
             if p is _MISSING:
                 data["period"] = table.period
             elif (isinstance(p, numbers.Real) and not isinstance(p, bool) and math.isfinite(p)

@@ -17,10 +17,10 @@ from . import elasticity, geometry, rheology
 from . import gait as gait_mod
 from .config import AlparabolaShape as CfgAlparabola
 from .config import ConchoidShape as CfgConchoid
+from .config import ConfigError, Scenario
 from .config import EllipsoidShape as CfgEllipsoid
 from .config import GaussianShape as CfgGaussian
 from .config import MeasuredShape as CfgMeasured
-from .config import Scenario
 from .grid import SphereGrid, cup_grid, head_grid
 from .lubrication import kernels
 from .lubrication.cycle import CycleSettings
@@ -171,6 +171,27 @@ class Model:
         return h
 
 
+def _check_loads_push(samples: gait_mod.GaitSamples, area_n: np.ndarray) -> None:
+    """Every load must be one the fluid can carry: ∫ p n dA = W with p ≥ 0 (Eq. 18–19)
+    only holds for W inside the cone of the cup's normals, which for the hemisphere is
+    W · a > 0 with a its axis (the area-weighted mean normal). A load pointing out of the
+    cup (a gait file's sign, a wrong ``gait.load_frame``) is a clear error here, not a cold
+    start that fails later."""
+    a = area_n.sum(axis=1)
+    a = a / np.linalg.norm(a)
+    load = np.asarray(samples.load, float)
+    along = load @ a
+    bad = np.flatnonzero(along <= 0.0)
+    if bad.size:
+        k = int(bad[0])
+        w = ", ".join(f"{x:.6g}" for x in load[k])
+        raise ConfigError(
+            f"gait: at t = {float(samples.time[k]):.6g} s (step {k}, and {bad.size - 1} more "
+            f"steps) the load ({w}) N in the cup frame points out of the cup (its component "
+            f"along the cup's axis is {float(along[k]):.6g} N, must be > 0: the fluid can "
+            f"only push); check the load's sign and gait.load_frame")
+
+
 def build_model(scenario: Scenario, steps_per_cycle: int | None = None) -> Model:
     """Build the mesh, gait, surfaces, fluid, elastic operator and solver of a scenario."""
     num = scenario.numerics
@@ -187,5 +208,6 @@ def build_model(scenario: Scenario, steps_per_cycle: int | None = None) -> Model
     film_terms = kernels.cross_film_terms(fluid) if isinstance(fluid, rheology.Cross) else None
     solver = EHLSolver(grid, op, op.kernel, fluid.viscosity, fluid.derivative,
                        solver_settings(scenario), film_terms=film_terms)
+    _check_loads_push(samples, solver.area_n)
     return Model(scenario, grid, head, samples, shape, departure, fluid, elastic, solver,
                  composite_modulus(scenario), scenario.bearing.resolved_clearance)

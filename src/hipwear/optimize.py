@@ -432,6 +432,9 @@ def optimize_spec_from_dict(data: Mapping[str, Any], base_dir: Path | None = Non
         try:
             spec.scenario(_probe_params(spec, fam))
         except ConfigError as exc:
+            # the middle of a range lies out of its field's bounds only if an end does too:
+            # name the end the user wrote, not a midpoint they never did
+            _check_ends(spec, fam, where, only=str(exc))
             what = f"the {fam!r} family at the middle of its space" if fam else \
                 "a design at the middle of the space"
             raise ConfigError(f"{where}: {what} is invalid: {exc}") from None
@@ -439,24 +442,31 @@ def optimize_spec_from_dict(data: Mapping[str, Any], base_dir: Path | None = Non
     return spec
 
 
-def _check_ends(spec: OptimizeSpec, fam: str | None, where: str) -> None:
+def _check_ends(spec: OptimizeSpec, fam: str | None, where: str,
+                only: str | None = None) -> None:
     """Every end of every range (each choice) with the rest of the design at the middle:
     a value that its own field rejects is an error now, not a failed trial later. (A value
     that fails only with the middle of the others, naming another field, may be valid
-    elsewhere in the space: it is left to the trials.)"""
+    elsewhere in the space: it is left to the trials.) ``only``: the error of the middle
+    design; just the ranges of the fields it names are checked."""
     space = [(f"{fam}.{k}", f"bearing.cup_shape.{k}", d)
              for k, d in (spec.family_space.get(fam, {}) if fam else {}).items()]
     space += [(k, k, d) for k, d in spec.parameters.items()]
+    if only is not None:
+        space = [s for s in space if f"{s[1]} =" in only]
     middle = _probe_params(spec, fam)
     for name, field_key, dist in space:
-        for value in dist.ends():
+        for i, value in enumerate(dist.ends()):
             try:
                 spec.scenario({**middle, name: value})
             except ConfigError as exc:
                 if f"{field_key} =" in str(exc):
-                    kind = "a choice" if isinstance(dist, ChoiceDist) else "an end of the range"
-                    raise ConfigError(f"{where}: {name} = {value!r}, {kind} of the search "
-                                      f"space, is invalid: {exc}") from None
+                    if isinstance(dist, ChoiceDist):
+                        raise ConfigError(f"{where}: {name} = {value!r}, a choice of the "
+                                          f"search space, is invalid: {exc}") from None
+                    end = "low" if i == 0 else "high"
+                    raise ConfigError(f"{where}: {name} = {value!r}, an end of the range "
+                                      f"({end}), is invalid: {exc}") from None
 
 
 def _flatten_space(ps: Mapping[str, Any]) -> dict[str, Any]:

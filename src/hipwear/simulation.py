@@ -95,7 +95,15 @@ PRECYCLE_PRESSURE_TOLERANCE = 1e-4
 
 
 class CheckpointError(ValueError):
-    """A checkpoint that cannot be used (missing, corrupt, or of another scenario)."""
+    """A checkpoint that cannot be used (missing, corrupt, or of another scenario);
+    ``damaged``: the file itself cannot be read as a checkpoint."""
+
+    def __init__(self, message: str, damaged: bool = False):
+        super().__init__(message)
+        self.damaged = damaged
+
+    def __reduce__(self):
+        return (type(self), (str(self), self.damaged))
 
 
 @dataclass(frozen=True, eq=False)
@@ -808,12 +816,18 @@ def load_checkpoint(path: str | Path, scenario_hash: str | None = None) -> Simul
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint '{path}': no such file")
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+    if magic != b"PK\x03\x04":  # not a zip: np.load would take it for a pickle and say so
+        raise CheckpointError(f"checkpoint '{path}' is not a checkpoint (not an .npz "
+                              f"archive)", damaged=True)
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
         meta = json.loads(bytes(data.pop("meta")).decode())
     except Exception as exc:  # corrupt or truncated file
-        raise CheckpointError(f"checkpoint '{path}' cannot be read: {exc}") from exc
+        raise CheckpointError(f"checkpoint '{path}' cannot be read: {exc}",
+                              damaged=True) from exc
     if scenario_hash is not None and meta.get("scenario_hash") != scenario_hash:
         raise CheckpointError(
             f"checkpoint '{path}' belongs to another scenario (hash {meta.get('scenario_hash')!r},"

@@ -899,13 +899,15 @@ def _flat_row(case: Case, rec: dict) -> dict:
 
 def summary_csv(cases: Sequence[Case], records: Sequence[dict]) -> str:
     """One CSV row per case: index, parameters, status, hash12, reused, seconds, metrics
-    (SI units), error type and message."""
+    (SI units), error type and message. A case that did not finish (``status`` not "ok")
+    has empty metric cells: no value rather than a NaN that reads as a result."""
     rows = [_flat_row(c, r) for c, r in zip(cases, records)]
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: (f"{v:.12g}" if isinstance(v, float) else v) for k, v in r.items()})
+        w.writerow({k: ((f"{v:.12g}" if math.isfinite(v) else "") if isinstance(v, float)
+                        else v) for k, v in r.items()})
     return buf.getvalue()
 
 
@@ -947,7 +949,9 @@ def sweep_dataset(spec: SweepSpec, cases: Sequence[Case], records: Sequence[dict
         hashes[at] = r.get("hash") or ""
         index[at] = c.index
     for name, (units, desc) in METRICS.items():
-        data[name] = (dims, arrays[name], {"units": units, "long_name": desc})
+        # NaN is the declared missing value (CF _FillValue): where ``status`` is not "ok"
+        data[name] = (dims, arrays[name], {"units": units, "long_name": desc,
+                                           "comment": "missing (NaN) where status is not ok"})
     data["status"] = (dims, status, {"long_name": "ok | failed | invalid | pending"})
     data["error"] = (dims, error, {"long_name": "error type and message of a case that did "
                                    "not finish"})
