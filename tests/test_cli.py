@@ -42,10 +42,12 @@ def test_verify_selects_by_the_label_the_table_shows():
         "a worn ProSim cycle started from the halved mesh"]
     assert case_label("elastic/dcfft") == "elastic/dcfft"
     assert all(selected(n, None) for n in names)
-    # the rows of the cheap cases carry their case's label
-    res = runner.invoke(app, ["verify", "--json", "-k", "model: grid"])
+    # the rows carry the case's label, and the label selects them (a cheap labelled case)
+    couette = "Couette term: order of accuracy"
+    assert case_label(couette) == "Couette term"
+    res = runner.invoke(app, ["verify", "--json", "-k", "Couette term"])
     assert res.exit_code == 0, res.output
-    assert {r["case"] for r in json.loads(res.output)} == {case_label("model: grid")}
+    assert {r["case"] for r in json.loads(res.output)} == {"Couette term"}
 
 
 def test_a_load_that_pulls_the_head_out_is_a_clean_error(tmp_path):
@@ -65,7 +67,35 @@ def test_a_load_that_pulls_the_head_out_is_a_clean_error(tmp_path):
     for cmd in ("cycle", "run"):
         res = runner.invoke(app, [cmd, str(cfg), "--preset", "quick", "-o",
                                   str(tmp_path / cmd)])
-        _clean_error(res, "points out of the cup", "must be > 0", "gait.load_frame")
+        _clean_error(res, "points out of the cup", "must be at least", "gait.load_frame")
+        assert not (tmp_path / cmd).exists()  # refused before any directory is touched
+    # nor does --overwrite remove the run a directory holds before refusing
+    held = tmp_path / "held"
+    held.mkdir()
+    (held / "result.nc").write_text("a result")
+    res = runner.invoke(app, ["run", str(cfg), "--preset", "quick", "-o", str(held),
+                              "--overwrite"])
+    _clean_error(res, "points out of the cup")
+    assert (held / "result.nc").read_text() == "a result"
+
+
+def test_loads_the_fluid_cannot_carry_are_named():
+    import pytest
+
+    from hipwear.config import ConfigError, override_scenario, preset
+    from hipwear.model import check_loads
+
+    tiny = {"numerics.n_theta": 16, "numerics.n_phi": 16}
+    for inc in (0.0, 45.0, 89.0):
+        check_loads(override_scenario(preset("quick"), {**tiny, "bearing.inclination_deg": inc}))
+    # at 90° the load lies in the rim plane (its axial part is rounding): no p ≥ 0 carries it
+    with pytest.raises(ConfigError, match="along its rim"):
+        check_loads(override_scenario(preset("quick"), {**tiny, "bearing.inclination_deg": 90}))
+    # the ISO gait allows a swing load of 0, which no film can carry
+    zero = override_scenario(preset("quick"), {**tiny, "gait.kind": "iso14242",
+                                               "gait.swing_load": 0.0})
+    with pytest.raises(ConfigError, match=r"the load is zero"):
+        check_loads(zero)
 
 
 def test_bad_config_gives_one_clear_message(tmp_path):
@@ -195,7 +225,19 @@ def test_run_and_resume_keep_to_what_the_directory_holds(tmp_path):
     early.mkdir()
     save_run_options(early, map_every=3)
     res = runner.invoke(app, ["resume", str(early)])
-    _clean_error(res, "holds no scenario.toml", "--overwrite")
+    _clean_error(res, "holds no scenario.toml", f"hipwear run CONFIG -o {early}")
+    # ... and `run` takes such a directory as empty (no --overwrite needed)
+    import hipwear.cli
+
+    started = []
+    monkey_execute = hipwear.cli._execute
+    hipwear.cli._execute = lambda sc, out, **kw: started.append(out)
+    try:
+        res = runner.invoke(app, ["run", "--preset", "quick", "-o", str(early)])
+    finally:
+        hipwear.cli._execute = monkey_execute
+    assert res.exit_code == 0, res.output
+    assert started == [early] and (early / "scenario.toml").exists()
 
 
 def test_outputs_that_cannot_be_written_are_refused_before_any_work(tmp_path, monkeypatch):
@@ -209,15 +251,25 @@ def test_outputs_that_cannot_be_written_are_refused_before_any_work(tmp_path, mo
             raise PermissionError(13, "Permission denied")
         return real(*a, dir=dir, **k)
 
-    (tmp_path / "ro").mkdir()
+    from hipwear.config import preset, save_scenario
+    from hipwear.runs import save_run_options
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
     monkeypatch.setattr(tempfile, "TemporaryFile", denied)
-    for args in (["run", "--preset", "quick", "-o", str(tmp_path / "ro")],
-                 ["cycle", "--preset", "quick", "-o", str(tmp_path / "ro")],
-                 ["convergence", "--grid", "16", "-o", str(tmp_path / "ro" / "c")],
-                 ["resume", str(tmp_path / "ro")]):
+    for args in (["run", "--preset", "quick", "-o", str(ro)],
+                 ["cycle", "--preset", "quick", "-o", str(ro)],
+                 ["convergence", "--grid", "16", "-o", str(ro / "c")]):
         res = runner.invoke(app, args)
         _clean_error(res, "cannot be written (Permission denied)")
-    assert list((tmp_path / "ro").iterdir()) == []
+    assert list(ro.iterdir()) == []
+    # a run begun there: resume says so before it computes (a finished one would only say
+    # it is finished, which needs no write)
+    save_scenario(preset("quick"), ro / "scenario.toml")
+    save_run_options(ro, map_every=1)
+    res = runner.invoke(app, ["resume", str(ro)])
+    _clean_error(res, "cannot be written (Permission denied)")
+    assert sorted(p.name for p in ro.iterdir()) == ["run.json", "scenario.toml"]
 
 
 def test_resume_takes_only_what_hipwear_run_began(tmp_path):

@@ -42,16 +42,21 @@ def test_the_eta_is_known_when_updates_are_slower_than_rich_s_window():
 
 def test_work_done_before_the_run_does_not_shorten_the_eta():
     # a resumed sweep counts its reused cases (an optimisation its earlier trials) in the
-    # first update: rich takes that sample as the reference of its speed only
+    # first update: rich takes that sample as the reference of its speed only. The sweep's
+    # own progress (hipwear.cli._sweep_progress), updated as the sweep's callback does.
+    from hipwear.cli import _sweep_progress
+
     clock = Clock()
-    prog = LoggedProgress(*_columns(), get_time=clock, console=Console(file=io.StringIO()))
-    task = prog.add_task("sweep", total=10)
-    prog.update(task, completed=6)
-    for _ in range(2):
+    prog, task = _sweep_progress(10, "cases")
+    prog.get_time = clock
+    prog.update(task, completed=6, counts="6 ok (6 reused)")
+    for k in (7, 8):
         clock.t += 100.0
-        prog.advance(task)
+        prog.update(task, completed=k, counts="")
+    eta = [c for c in prog.columns if isinstance(c, TimeRemainingColumn)]
+    assert len(eta) == 1
     # two cases in 200 s, two left: 200 s (the six reused would make it 50 s)
-    assert str(TimeRemainingColumn().render(prog.tasks[0])) == "0:03:20"
+    assert str(eta[0].render(prog.tasks[0])) == "0:03:20"
 
 
 def test_without_a_terminal_a_plain_line_per_interval_and_the_last():

@@ -302,12 +302,16 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, tiny_run):
     # checkpoint (and clears the temporaries a kill leaves)
     (out / "history.csv").unlink()
     (out / "fig5_wear_maps.png").unlink()
-    (out / ".checkpoint.npz.x1y2z3.tmp").write_bytes(b"")
+    stale, live = out / ".checkpoint.npz.x1y2z3.tmp", out / ".result.nc.a1b2c3.tmp"
+    stale.write_bytes(b"")
+    live.write_bytes(b"")  # as if another process were writing it now: left alone
+    hour_ago = time.time() - 3600
+    os.utime(stale, (hour_ago, hour_ago))
     res3 = subprocess.run(exe + ["resume", str(out)], capture_output=True, text=True)
     assert res3.returncode == 0, res3.stderr
     assert "lacks history.csv, fig5_wear_maps.png" in res3.stderr
     assert (out / "history.csv").exists() and (out / "fig5_wear_maps.png").exists()
-    assert not list(out.glob(".*.tmp"))
+    assert not stale.exists() and live.exists()
     with xr.open_dataset(out / "result.nc", engine="h5netcdf") as ds:
         assert np.array_equal(ds["total_volume"].values, ref_vols)
 

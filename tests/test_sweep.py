@@ -164,6 +164,13 @@ def test_parameters_that_overlap_are_an_error_not_a_silent_choice():
         sweep_spec_from_dict(_spec({"numerics": [1, 2], "numerics.max_cycles": [5]}))
 
 
+def test_a_case_whose_load_the_cup_cannot_carry_is_invalid():
+    # checked with the spec (hipwear.model.check_loads), not found by a failing run
+    cases = sweep_spec_from_dict(_spec({"bearing.inclination_deg": [45.0, 90.0]})).cases()
+    assert [c.valid for c in cases] == [True, False]
+    assert "along its rim" in cases[1].error
+
+
 def test_optimize_spec_checks_every_end_of_its_ranges():
     from hipwear.optimize import optimize_spec_from_dict
 
@@ -191,6 +198,11 @@ def test_optimize_spec_checks_every_end_of_its_ranges():
     with pytest.raises(ConfigError, match=r"bearing.radial_clearance = 0.005, an end of the "
                                           r"range \(high\)"):
         spec(parameters={"bearing.radial_clearance": {"low": 20e-6, "high": 5e-3}})
+    # a stepped range ends on its last step: named with the high the spec wrote
+    with pytest.raises(ConfigError, match=r"radial_clearance = 0.00402, an end of the range "
+                                          r"\(its last step, below high = 0.005\)"):
+        spec(parameters={"bearing.radial_clearance": {"low": 20e-6, "high": 5e-3,
+                                                      "step": 1e-3}})
 
 
 def test_gathering_synthetic_records_with_table_values():

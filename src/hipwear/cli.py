@@ -70,6 +70,18 @@ def _writable(out: Path, option: str) -> None:
         _fail(f"{option} {out}: {what} cannot be written ({exc.strerror or exc})")
 
 
+def _loads_checked(scenario) -> None:
+    """The gait's loads against the cup (:func:`hipwear.model.check_loads`), before any
+    directory is touched or any work begins."""
+    from .config import ConfigError
+    from .model import check_loads
+
+    try:
+        check_loads(scenario)
+    except ConfigError as exc:
+        _fail(str(exc))
+
+
 def _load(config: Path | None, preset: str | None):
     from .config import ConfigError, load_scenario
     from .config import preset as preset_scenario
@@ -166,6 +178,7 @@ def cycle(
     from .simulation import first_cycle
 
     scenario = _load(config, preset)
+    _loads_checked(scenario)
     _out_dir(out)
     try:
         model = build_model(scenario)
@@ -220,8 +233,11 @@ def run(
     from .runs import RUN_FIGURES, RUN_FILES, remove_stale_temporaries, save_run_options
 
     scenario = _load(config, preset)
+    _loads_checked(scenario)
     _out_dir(out, create=False)
     held = [name for name in RUN_FILES if (out / name).exists()]
+    if held == ["run.json"]:
+        held = []  # a run stopped before it wrote its scenario: nothing to keep
     if held and not overwrite:
         finished = (out / "result.nc").exists()
         _fail(f"{out} already holds {'a finished' if finished else 'an unfinished'} run "
@@ -280,11 +296,10 @@ def resume(
         _fail(f"{run_dir}: no such directory")
     if not run_dir.is_dir():
         _fail(f"{run_dir}: not a directory; give a run directory written by `hipwear run`")
-    _writable(run_dir, "resume")
     if not cfg.exists():
         if (run_dir / "run.json").exists():
             _fail(f"{run_dir} holds no scenario.toml: its run was stopped before it began; "
-                  f"start it again with `hipwear run CONFIG -o {run_dir} --overwrite`")
+                  f"start it again with `hipwear run CONFIG -o {run_dir}`")
         _fail(f"{run_dir} is not a run directory (no scenario.toml)")
     scenario = _load(cfg, None)
     from .runs import RunFileError, load_run_options, missing_outputs, remove_stale_temporaries
@@ -302,9 +317,10 @@ def resume(
         map_every = started
     ck = run_dir / "checkpoint.npz"
     if not ck.exists():
-        if not (run_dir / "run.json").exists():
-            # not begun by `hipwear run` (which writes run.json first): another command's
-            # output with a scenario beside it, which must not turn into a run unasked
+        if not ((run_dir / "run.json").exists() or (run_dir / "scenario.hash").exists()):
+            # not begun by `hipwear run` (which writes run.json first) nor by a study (its
+            # scenario.hash): another command's output with a scenario beside it, which
+            # must not turn into a run unasked
             what = (" (cycle.nc: the output of `hipwear cycle`)"
                     if (run_dir / "cycle.nc").exists() else "")
             _fail(f"{run_dir} holds no checkpoint and no run.json: not a run begun by "
@@ -326,6 +342,8 @@ def resume(
             # stopped while it wrote its outputs: they are written again from the checkpoint
             typer.echo(f"{run_dir}: the run is finished but lacks {', '.join(missing)}; "
                        "writing its outputs", err=True)
+    _loads_checked(scenario)
+    _writable(run_dir, "resume")  # only now: a finished run on a read-only disk says so above
     remove_stale_temporaries(run_dir)
     _execute(scenario, run_dir, state, map_every=map_every, serial=serial)
 
@@ -364,6 +382,7 @@ def study(
     from .studies import preworn_study
 
     base = _load(config, preset or (None if config else "quick"))
+    _loads_checked(base)
     _out_dir(out)
 
     def runner(sc, d):
@@ -681,6 +700,8 @@ def write_config(
     from .config import ConfigError, save_scenario
 
     scenario = _load(None, preset)
+    if out.is_dir():
+        _fail(f"-o {out}: is a directory; give a file name, e.g. {out / 'scenario.toml'}")
     if out.exists() and not overwrite:
         # a scenario file is the user's own work: not replaced unasked
         _fail(f"-o {out}: exists; pass --overwrite to replace it, or choose another file")

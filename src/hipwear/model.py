@@ -29,6 +29,7 @@ from .lubrication.ehl import EHLSolver, SolverSettings, truncation_for
 __all__ = [
     "Model",
     "build_model",
+    "check_loads",
     "make_gait",
     "gait_samples",
     "make_rheology",
@@ -171,25 +172,46 @@ class Model:
         return h
 
 
-def _check_loads_push(samples: gait_mod.GaitSamples, area_n: np.ndarray) -> None:
-    """Every load must be one the fluid can carry: ∫ p n dA = W with p ≥ 0 (Eq. 18–19)
-    only holds for W inside the cone of the cup's normals, which for the hemisphere is
-    W · a > 0 with a its axis (the area-weighted mean normal). A load pointing out of the
-    cup (a gait file's sign, a wrong ``gait.load_frame``) is a clear error here, not a cold
-    start that fails later."""
-    a = area_n.sum(axis=1)
+def check_loads(scenario: Scenario, samples: gait_mod.GaitSamples | None = None,
+                grid: SphereGrid | None = None) -> None:
+    """Every load of the gait must be one the fluid can carry (Eq. 18–19): ∫ p n dA = W
+    with p ≥ 0 makes W a non-negative sum of the cells' area-weighted normals n_i A_i, so
+    W · a ≥ m |W| with a the cup's axis (the area-weighted mean normal) and m = min_i n_i · a
+    (that of the cells nearest the rim: small but positive). A load outside that cone (pointing
+    out of the cup or along its rim plane, e.g. a gait file's sign, a wrong
+    ``gait.load_frame``, ``inclination_deg`` 90) or a zero load is a ``ConfigError`` here,
+    before anything is built or run, not a cold start that fails later. Cheap: the gait's
+    samples and the mesh's normals."""
+    num = scenario.numerics
+    grid = grid or cup_grid(num.n_theta, num.n_phi, scenario.bearing.head_radius)
+    samples = samples or gait_samples(scenario)
+    n = grid.normals().reshape(3, -1)
+    a = (n * grid.cell_areas().ravel()).sum(axis=1)
     a = a / np.linalg.norm(a)
+    m = float((a @ n).min())
     load = np.asarray(samples.load, float)
+    size = np.linalg.norm(load, axis=1)
     along = load @ a
-    bad = np.flatnonzero(along <= 0.0)
+    zero = np.flatnonzero(size == 0.0)
+    if zero.size:
+        k = int(zero[0])
+        raise ConfigError(
+            f"gait: at t = {float(samples.time[k]):.6g} s (step {k}"
+            + (f", and {zero.size - 1} more steps" if zero.size > 1 else "")
+            + ") the load is zero: the fluid film needs a load to carry at every step "
+            "(a swing load or a load value > 0)")
+    bad = np.flatnonzero(along < m * size * (1.0 - 1e-9))
     if bad.size:
         k = int(bad[0])
         w = ", ".join(f"{x:.6g}" for x in load[k])
         raise ConfigError(
-            f"gait: at t = {float(samples.time[k]):.6g} s (step {k}, and {bad.size - 1} more "
-            f"steps) the load ({w}) N in the cup frame points out of the cup (its component "
-            f"along the cup's axis is {float(along[k]):.6g} N, must be > 0: the fluid can "
-            f"only push); check the load's sign and gait.load_frame")
+            f"gait: at t = {float(samples.time[k]):.6g} s (step {k}"
+            + (f", and {bad.size - 1} more steps" if bad.size > 1 else "")
+            + f") the load ({w}) N in the cup frame points out of the cup or along its rim "
+            f"(its component along the cup's axis is {float(along[k]):.6g} N, must be at "
+            f"least {m:.3g} × |W| = {m * float(size[k]):.6g} N: the fluid can only push on "
+            f"the cup's cells); check the load's sign, gait.load_frame and "
+            f"bearing.inclination_deg")
 
 
 def build_model(scenario: Scenario, steps_per_cycle: int | None = None) -> Model:
@@ -199,6 +221,7 @@ def build_model(scenario: Scenario, steps_per_cycle: int | None = None) -> Model
     grid = cup_grid(num.n_theta, num.n_phi, r)
     head = head_grid(num.n_theta, num.n_phi, r)
     samples = gait_samples(scenario, steps_per_cycle)
+    check_loads(scenario, samples, grid)  # before the slow parts
     shape = make_cup_shape(scenario)
     th, ph = grid.mesh()
     departure = np.asarray(shape.departure(th, ph, scenario.bearing.resolved_cup_radius), float)
@@ -208,6 +231,5 @@ def build_model(scenario: Scenario, steps_per_cycle: int | None = None) -> Model
     film_terms = kernels.cross_film_terms(fluid) if isinstance(fluid, rheology.Cross) else None
     solver = EHLSolver(grid, op, op.kernel, fluid.viscosity, fluid.derivative,
                        solver_settings(scenario), film_terms=film_terms)
-    _check_loads_push(samples, solver.area_n)
     return Model(scenario, grid, head, samples, shape, departure, fluid, elastic, solver,
                  composite_modulus(scenario), scenario.bearing.resolved_clearance)

@@ -464,7 +464,12 @@ def _check_ends(spec: OptimizeSpec, fam: str | None, where: str,
                     if isinstance(dist, ChoiceDist):
                         raise ConfigError(f"{where}: {name} = {value!r}, a choice of the "
                                           f"search space, is invalid: {exc}") from None
-                    end = "low" if i == 0 else "high"
+                    if i == 0:
+                        end = "low"
+                    elif value == dist.high:
+                        end = "high"
+                    else:  # a stepped range ends on its last step below high
+                        end = f"its last step, below high = {dist.high!r}"
                     raise ConfigError(f"{where}: {name} = {value!r}, an end of the range "
                                       f"({end}), is invalid: {exc}") from None
 

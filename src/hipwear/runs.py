@@ -73,14 +73,27 @@ def missing_outputs(out: Path) -> list[str]:
             if not (Path(out) / name).exists()]
 
 
-def remove_stale_temporaries(out: Path) -> list[str]:
+#: a temporary untouched this long is a killed process's (a checkpoint is written in seconds)
+STALE_AFTER_S = 600.0
+
+
+def remove_stale_temporaries(out: Path, older_than: float = STALE_AFTER_S) -> list[str]:
     """Remove the temporaries of :func:`~hipwear.results.atomic_write` (``.NAME.*.tmp``, for
-    the run's own files) that a killed process left in ``out``; returns their names. Only
-    for a directory no other process is writing to."""
+    the run's own files) that a killed process left in ``out``: those not modified for
+    ``older_than`` seconds, so that a write in progress in another process is left alone.
+    Returns their names."""
+    import time
+
+    now = time.time()
     gone = []
     for name in RUN_FILES + RUN_FIGURES:
         for tmp in Path(out).glob(f".{name}.*.tmp"):
-            tmp.unlink(missing_ok=True)
+            try:
+                if now - tmp.stat().st_mtime < older_than:
+                    continue
+                tmp.unlink()
+            except FileNotFoundError:  # its writer moved it into place meanwhile
+                continue
             gone.append(tmp.name)
     return gone
 

@@ -816,8 +816,12 @@ def load_checkpoint(path: str | Path, scenario_hash: str | None = None) -> Simul
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint '{path}': no such file")
-    with open(path, "rb") as fh:
-        magic = fh.read(4)
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as exc:  # unreadable (permissions, I/O): not a traceback
+        raise CheckpointError(f"checkpoint '{path}' cannot be read: {exc.strerror or exc}"
+                              ) from exc
     if magic != b"PK\x03\x04":  # not a zip: np.load would take it for a pickle and say so
         raise CheckpointError(f"checkpoint '{path}' is not a checkpoint (not an .npz "
                               f"archive)", damaged=True)

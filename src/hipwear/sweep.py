@@ -213,12 +213,16 @@ class SweepSpec:
         return [dict(zip(keys, row)) for row in rows]
 
     def cases(self) -> list[Case]:
-        """Every case, validated (see :func:`override_scenario`)."""
+        """Every case, validated (see :func:`override_scenario`; and its gait's loads
+        against the cup, :func:`hipwear.model.check_loads`)."""
+        from .model import check_loads
+
         out = []
         for i, values in enumerate(self.combinations()):
             over = {k: _resolve_files(k, v, self.base_dir) for k, v in values.items()}
             try:
                 sc = override_scenario(self.base, over)
+                check_loads(sc)
             except ConfigError as exc:
                 out.append(Case(i, values, None, str(exc)))
             else:
@@ -550,7 +554,7 @@ def _simulate(sc: Scenario, d: Path, h: str, figures: bool, map_every: int) -> N
         run_in_directory(sc, d, map_every=map_every, progress=False, processes=False)
         return
     from .model import build_model
-    from .results import history_csv, simulation_dataset, write_dataset
+    from .results import atomic_write, history_csv, simulation_dataset, write_dataset
     from .simulation import CheckpointError, Simulation, load_checkpoint, save_checkpoint
 
     model = build_model(sc)
@@ -564,8 +568,9 @@ def _simulate(sc: Scenario, d: Path, h: str, figures: bool, map_every: int) -> N
             ck.unlink()
     state = sim.run(state or sim.initial_state(), lambda st: save_checkpoint(st, ck, h))
     ds = simulation_dataset(model, state, sim.cup_sampler)
-    write_dataset(ds, d / "result.nc")
-    (d / "history.csv").write_text(history_csv(ds))
+    text = history_csv(ds)
+    atomic_write(d / "history.csv", lambda tmp: Path(tmp).write_text(text))
+    write_dataset(ds, d / "result.nc")  # last, as runs.finish_run
 
 
 def run_case(scenario_toml_text: str, case_dir: str, figures: bool = False,
@@ -899,8 +904,9 @@ def _flat_row(case: Case, rec: dict) -> dict:
 
 def summary_csv(cases: Sequence[Case], records: Sequence[dict]) -> str:
     """One CSV row per case: index, parameters, status, hash12, reused, seconds, metrics
-    (SI units), error type and message. A case that did not finish (``status`` not "ok")
-    has empty metric cells: no value rather than a NaN that reads as a result."""
+    (SI units), error type and message. A metric a case does not have (it did not finish, or
+    the metric is not defined for it, e.g. a dry case's film) is an empty cell: no value
+    rather than a NaN that reads as a result."""
     rows = [_flat_row(c, r) for c, r in zip(cases, records)]
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
@@ -914,7 +920,8 @@ def summary_csv(cases: Sequence[Case], records: Sequence[dict]) -> str:
 def sweep_dataset(spec: SweepSpec, cases: Sequence[Case], records: Sequence[dict]):
     """The gathered dataset: every metric of :data:`METRICS` plus ``status``, ``error``,
     ``hash`` and ``case_index``; dimensions = the swept parameters (grid) or ``case`` with the
-    parameters as coordinates (zip). Cases that did not finish hold NaN."""
+    parameters as coordinates (zip). Cases that did not finish, and metrics a case does not
+    define, hold NaN (the declared missing value)."""
     import xarray as xr
 
     from . import __version__
@@ -950,8 +957,10 @@ def sweep_dataset(spec: SweepSpec, cases: Sequence[Case], records: Sequence[dict
         index[at] = c.index
     for name, (units, desc) in METRICS.items():
         # NaN is the declared missing value (CF _FillValue): where ``status`` is not "ok"
+        # or the metric is not defined for the case
         data[name] = (dims, arrays[name], {"units": units, "long_name": desc,
-                                           "comment": "missing (NaN) where status is not ok"})
+                                           "comment": "missing (NaN) where status is not ok "
+                                                      "or the metric is not defined"})
     data["status"] = (dims, status, {"long_name": "ok | failed | invalid | pending"})
     data["error"] = (dims, error, {"long_name": "error type and message of a case that did "
                                    "not finish"})

@@ -131,7 +131,7 @@ def run_all(select: str | None = None) -> list[Row]:
         try:
             rows.extend(fn())
         except Exception as exc:  # a crashing case is a failing case, reported as such
-            rows.append(Row(name, f"error: {type(exc).__name__}: {exc}", math.nan,
+            rows.append(Row(case_label(name), f"error: {type(exc).__name__}: {exc}", math.nan,
                             math.nan, math.nan, 0.0, False))
     return rows
 
