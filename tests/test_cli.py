@@ -79,6 +79,15 @@ def test_a_load_that_pulls_the_head_out_is_a_clean_error(tmp_path):
     assert (held / "result.nc").read_text() == "a result"
 
 
+def test_cycle_of_a_dry_scenario_is_refused(tmp_path):
+    # `cycle` is the lubricated cycle: a dry scenario's would silently be another model
+    cfg = tmp_path / "dry.toml"
+    cfg.write_text('[wear]\nmode = "dry"\n')
+    res = runner.invoke(app, ["cycle", str(cfg), "--preset", "quick", "-o", str(tmp_path / "c")])
+    _clean_error(res, "wear.mode = 'dry'", "hipwear run")
+    assert not (tmp_path / "c").exists()
+
+
 def test_loads_the_fluid_cannot_carry_are_named():
     import pytest
 

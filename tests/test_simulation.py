@@ -16,6 +16,7 @@ from hipwear.model import build_model
 from hipwear.simulation import (
     CheckpointError,
     Simulation,
+    UpdateTooDeepError,
     load_checkpoint,
     save_checkpoint,
 )
@@ -334,6 +335,30 @@ def test_a_run_s_result_file_is_written_last(tmp_path, tiny_run, monkeypatch):
     monkeypatch.undo()
     finish_run(sim.model, sim, st, tmp_path)
     assert missing_outputs(tmp_path) == []
+
+
+def test_an_update_that_wears_deeper_than_the_clearance_is_an_error():
+    # a roughness of 10 µm puts (R_a/h)^a on the 20 nm boundary film at ≈ 4e7: metres of
+    # wear in one update, which must not become a result (nor the next update's geometry)
+    sim = Simulation(build_model(_scenario({"wear": {"roughness": 1e-5}})), processes=False)
+    try:
+        with pytest.raises(UpdateTooDeepError, match=r"update 1 of 6: its 250000 cycles wear "
+                           r"the (cup|head) .* µm deep, more than the radial clearance \(25 µm"):
+            sim.step(sim.initial_state())
+    finally:
+        sim.close()
+
+
+def test_a_failed_update_says_which():
+    from hipwear.lubrication.ehl import ConvergenceError
+
+    sim = Simulation(build_model(_scenario({"numerics": {"max_iterations": 1}})),
+                     processes=False)
+    try:
+        with pytest.raises(ConvergenceError, match=r"^update 1 of 6 \(after 0 cycles\): "):
+            sim.step(sim.initial_state())
+    finally:
+        sim.close()
 
 
 def test_dry_archard_rate_is_nearly_constant_and_lubricated_runs_in():

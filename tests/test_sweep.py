@@ -34,8 +34,9 @@ TINY = {
     "numerics.n_theta": 16,
     "numerics.n_phi": 16,
     "numerics.steps_per_cycle": 8,
-    "numerics.cycles_per_update": 500_000,
-    "numerics.total_cycles": 1_000_000,
+    # 500 000 cycles an update wear ≈ 25 µm at 16², the radial clearance (UpdateTooDeepError)
+    "numerics.cycles_per_update": 250_000,
+    "numerics.total_cycles": 500_000,
 }
 
 

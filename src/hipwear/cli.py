@@ -178,6 +178,10 @@ def cycle(
     from .simulation import first_cycle
 
     scenario = _load(config, preset)
+    if scenario.wear.mode == "dry":
+        _fail("wear.mode = 'dry': `hipwear cycle` solves the lubricated cycle (its film and "
+              "pressure, Figs. 8–9), which a dry contact has not; run the dry Archard "
+              "baseline with `hipwear run`, or drop wear.mode for the lubricated cycle")
     _loads_checked(scenario)
     _out_dir(out)
     try:

@@ -65,6 +65,7 @@ __all__ = [
     "save_checkpoint",
     "load_checkpoint",
     "CheckpointError",
+    "UpdateTooDeepError",
     "first_cycle",
     "coarse_worn_cycle",
 ]
@@ -92,6 +93,17 @@ CORRECTED_BELOW = 128
 # took 1.8 against 4.5 s with films within 1.4e-2 of the 1e-6 one, against the coarse mesh's
 # own difference from the fine one of 0.3–0.9 in the cells that matter (session 31)
 PRECYCLE_PRESSURE_TOLERANCE = 1e-4
+
+
+class UpdateTooDeepError(ConvergenceError):
+    """One wear update wore deeper than the radial clearance (:meth:`Simulation.step`): the
+    numerics' update interval, not a solver residual, so no residual history is printed."""
+
+    def __init__(self, message: str, history=(), inputs: dict | None = None):
+        RuntimeError.__init__(self, message)
+        self.message = message
+        self.history = list(history)
+        self.inputs = dict(inputs or {})
 
 
 class CheckpointError(ValueError):
@@ -429,6 +441,12 @@ class Simulation:
                 info = {}
             else:
                 cyc, p, h, info = self._lubricated_cycle(state, h_static)
+        except ConvergenceError as exc:
+            self._live = self._pool_live = None
+            # which update failed (the progress bar still shows the last finished one)
+            raise ConvergenceError(
+                f"update {k + 1} of {self.n_updates} (after {state.cycles_done} cycles): "
+                f"{exc.message}", exc.history, exc.inputs) from exc
         except BaseException:
             # the preconditioners have moved on from the state's: a retry refactorises them
             self._live = self._pool_live = None
@@ -443,6 +461,8 @@ class Simulation:
         else:
             factor = 1.0
         w_cup, w_head = wear_mod.apply_update(state.w_cup, state.w_head, cw, n_cycles * factor)
+        self._check_update_depth(k, n_cycles, float((w_cup - state.w_cup).max()),
+                                 float((w_head - state.w_head).max()))
         cup_v = wear_mod.volume(m.grid, w_cup)
         head_v = wear_mod.volume(m.head, w_head)
         rec = {
@@ -505,6 +525,24 @@ class Simulation:
             first_cycle=state.first_cycle if state.first_cycle is not None else summary,
             last_cycle=summary, seconds=state.seconds + seconds, preconditioners=pre, **warm,
         )
+
+    def _check_update_depth(self, k: int, n_cycles: int, cup: float, head: float) -> None:
+        """One update's wear (Eq. 10) must change the surfaces by much less than the gap the
+        film lives in, or the next cycle's geometry is not the one that wore: an update that
+        wears deeper than the radial clearance is an error (before its state is kept), not
+        a result. Seen with a long update interval on a coarse mesh, and with a roughness so
+        large that (R_a/h)^a on the boundary film wears metres (session 44)."""
+        c = self.model.clearance
+        deepest = max(cup, head)
+        if c > 0 and deepest > c:
+            where = "cup" if cup >= head else "head"
+            raise UpdateTooDeepError(
+                f"update {k + 1} of {self.n_updates}: its {n_cycles} cycles wear the {where} "
+                f"{deepest * 1e6:.4g} µm deep, more than the radial clearance "
+                f"({c * 1e6:.4g} µm); one update must change the surfaces by much less than "
+                f"the gap: give fewer numerics.cycles_per_update (and check wear.roughness "
+                f"and wear.wear_coefficient)", [deepest / c],
+                dict(update=k + 1, update_cycles=n_cycles))
 
     def run(self, state: SimulationState | None = None,
             on_update: Callable[[SimulationState], None] | None = None) -> SimulationState:

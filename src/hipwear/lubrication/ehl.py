@@ -773,6 +773,7 @@ class EHLSolver:
 
         it = 0
         converged = False
+        cycled = False
         local_ok = True
         skip_local = False  # the iteration after a stalled local step is global
         stalls = 0
@@ -790,6 +791,7 @@ class EHLSolver:
             if it >= st.max_iterations:
                 break
             if it >= 24 and _cycling(history):
+                cycled = True
                 break  # the active set cycles: stop early, the caller may try another start
             it += 1
             excess = max(res_p / st.pressure_tolerance, res_w / st.load_tolerance)
@@ -909,7 +911,9 @@ class EHLSolver:
         if not converged:
             raise ConvergenceError(
                 f"EHL step did not converge in {it} Newton iterations "
-                f"(tolerances: pressure {st.pressure_tolerance:g}, load {st.load_tolerance:g})",
+                + ("(stopped early: the active set cycles through the same residuals; "
+                   if cycled else "(")
+                + f"tolerances: pressure {st.pressure_tolerance:g}, load {st.load_tolerance:g})",
                 history,
                 dict(load=np.asarray(inp.load), omega=omega, dt=float(inp.dt), dry=dry,
                      grid=f"{shape[0]}x{shape[1]}"),
