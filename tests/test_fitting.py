@@ -320,3 +320,4 @@ def test_constant_map_reports_zero_r_squared():
     assert fit.r_squared == 0.0
     assert fit.sigma == pytest.approx(fitting.SIGMA_MAX)  # widest allowed dimple
     assert all(math.isfinite(v) for v in (fit.depth, fit.theta0, fit.phi0))
+

@@ -169,10 +169,15 @@ def plot_volumes(datasets, labels, path: str | Path, title: str | None = None) -
     tops = [float(ds["total_volume"].values.max()) * MM3 for ds in datasets]
     for ax, ds, lab, top in zip(axes[0], datasets, labels, tops):
         c = np.concatenate([[0.0], ds["cycles"].values]) / MC
+        # cup and head wear nearly the same volume in a lubricated run: hollow markers for
+        # the cup under a dashed head line, so that neither hides the other
+        styles = {"cup_volume": dict(ls="-", marker="o", ms=4, mfc="none", color="C0"),
+                  "head_volume": dict(ls="--", color="C1"),
+                  "total_volume": dict(ls="-", color="k")}
         for key, name in (("cup_volume", "cup"), ("head_volume", "head"),
                           ("total_volume", "total")):
             v = np.concatenate([[0.0], ds[key].values]) * MM3
-            ax.plot(c, v, "-o" if key != "total_volume" else "k-", ms=3, label=name)
+            ax.plot(c, v, label=name, **styles[key])
         ax.set_xlabel("cycles (million)")
         ax.set_ylabel("accumulated wear volume (mm³)")
         ax.set_title(lab)
@@ -182,6 +187,8 @@ def plot_volumes(datasets, labels, path: str | Path, title: str | None = None) -
         # far more (the dry baseline, ~15× here) gets its own, or the others would be flat
         peers = [t for t in tops if top / 5.0 <= t <= 5.0 * top]
         ax.set_ylim(0.0, 1.05 * max(peers) if max(peers) > 0 else 1.0)
+        if len(peers) == 1 and len(tops) > 1:
+            ax.set_title(f"{lab} (own scale)")
     if title:
         fig.suptitle(title)
     return _save(fig, path)
@@ -274,6 +281,7 @@ def plot_step_wear(ds, path: str | Path, title: str | None = None) -> Path:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("share of the cycle's wear (%)")
     axes[0].legend(fontsize=8)
+    axes[0].set_ylim(bottom=0.0)  # after every bar: the axes share y
     if title:
         fig.suptitle(title)
     return _save(fig, path)
@@ -298,8 +306,8 @@ def plot_peak_films(datasets, labels, path: str | Path, roughness: float = 40e-9
             _film_panel(fig, axes[r][c], ph, th, h, window, roughness,
                         f"{lab}: {100 * t[int(k)] / period:.0f} % of the {cycle} cycle, "
                         f"min {h.min():.1f} nm")
-    if title:
-        fig.suptitle(title)
+    fig.suptitle(title or "film thickness at the load peaks (white line: λ = h / R_a = 3; "
+                 "wear only where the film is thinner, λ < 3)")
     return _save(fig, path)
 
 
@@ -352,4 +360,5 @@ def plot_step_wear_runs(datasets, labels, path: str | Path) -> Path:
             ax.grid(alpha=0.3)
         axes[r][0].set_ylabel("share of the cycle's wear (%)")
         axes[r][0].legend(fontsize=8)
+    axes[0][0].set_ylim(bottom=0.0)  # after every bar: the axes share y
     return _save(fig, path)

@@ -27,6 +27,29 @@ def _img(path: Path) -> str:
     return f'<img alt="{html.escape(Path(path).stem)}" src="data:image/png;base64,{data}">'
 
 
+def _definitions(runs: dict, scenario_toml: str) -> str:
+    """What the rates and the transition are (``studies.run_metrics``), which run is not
+    steady at its end, and what h_min cannot go below."""
+    import tomllib
+
+    h_b = tomllib.loads(scenario_toml).get("wear", {}).get("boundary_film")
+    out = ["<p class='note'>Rates are the cup + head wear volume per million cycles (Mc). "
+           "Running-in rate: the first update's; steady-state rate: the mean over the last "
+           "quarter of the updates; transition: the end of the first update after which every "
+           "rate stays within 15 % of the steady rate."]
+    for name, m in runs.items():
+        ch = m.get("steady_window_change")
+        if ch is not None and abs(ch) > 0.05:
+            out.append(f" The {html.escape(name)} run's rate still changes by {100 * ch:+.0f} % "
+                       "across that last quarter: it is not steady at the end, so its "
+                       "steady-state rate and transition describe that window only.")
+    if h_b:
+        out.append(f" h<sub>min</sub> cannot fall below the boundary film h<sub>b</sub> = "
+                   f"{h_b * 1e9:.3g} nm (as in the paper), so where the film reaches it at the "
+                   "load peaks the agreement is by construction.")
+    return "".join(out) + "</p>"
+
+
 def _table(header, rows) -> str:
     out = ["<table><tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr>"]
     for r in rows:
@@ -52,6 +75,57 @@ def _mc(v) -> str:
     return "" if v is None else f"{v / 1e6:.3g}"
 
 
+#: what each figure shows, by its number (the headings the study gives are the titles)
+CAPTIONS = {
+    "Fig. 2": "The gait as the solver samples it: the load's components in the cup frame (N) "
+              "and the head's angular velocity relative to the cup (rad/s) over one cycle.",
+    "Fig. 3": "Accumulated wear volume of cup (hollow markers) and head (dashed) and their "
+              "total against cycles, one panel per run; in the lubricated runs cup and head "
+              "wear nearly the same volume, so the two curves overlap. A panel marked "
+              "\u201cown scale\u201d wears far more than the others and has its own axis.",
+    "Fig. 4": "Total (cup + head) wear rate of each update, in mm³ per million cycles (Mc), "
+              "drawn over the update's cycles.",
+    "Fig. 5": "Linear wear of the cup (left, cup frame) and of the head (right, head frame: "
+              "the cup frame at t = 0) after the last update, and the depth along the "
+              "section at φ = 90° + inclination (dashed line; the mesh column nearest it) at "
+              "several cycle counts below.",
+    "Fig. 6": "As Fig. 5 for this joint: the wear only, not the cup's machined departure "
+              "from the sphere (the fitted Gaussian dimple of the pre-worn cup).",
+    "Fig. 7": "Share of a cycle's wear (cup and head stacked) produced in each time step, "
+              "first and last cycle.",
+    "Fig. 8": "Film thickness at the two load peaks of the last cycle; the white line is "
+              "λ = h/R_a = 3: the surfaces wear only where the film is thinner (λ < 3).",
+    "Fig. 9": "Cycle-averaged pressure and film on the medial–lateral section (θ = 90°), "
+              "first and last cycle.",
+}
+
+
+def _numerics_table(scenario_toml: str) -> str:
+    """The study's numerics beside the ``paper`` preset's (the paper's)."""
+    import tomllib
+
+    from .config import dump_scenario, preset
+
+    mine = tomllib.loads(scenario_toml).get("numerics", {})
+    paper = tomllib.loads(dump_scenario(preset("paper")))["numerics"]
+
+    def mesh(d):
+        return f"{d.get('n_theta', '?')} × {d.get('n_phi', '?')}"
+
+    def num(d, k):
+        v = d.get(k, "")
+        return f"{v:,}".replace(",", " ") if isinstance(v, int) else str(v)
+
+    rows = [["cup mesh (θ × φ cells)", mesh(mine), mesh(paper)]]
+    for key, label in (("steps_per_cycle", "time steps per gait cycle"),
+                       ("cycles_per_update", "cycles per wear update"),
+                       ("total_cycles", "total cycles"),
+                       ("couette_scheme", "Couette scheme (1: first-order upwind, 2: second)"),
+                       ("periodicity_tolerance", "periodicity tolerance")):
+        rows.append([label, num(mine, key), num(paper, key)])
+    return _table(["numerics", "this study", "the paper (preset paper)"], rows)
+
+
 def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
                  verification_rows=None, path: str | Path = "report.html") -> Path:
     """Write the report: scenario, fit, the study's numbers beside the paper's and the
@@ -71,6 +145,8 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
              "The gait is a reconstruction of the ProSim cycle (the paper's Fig. 2 is not "
              "available), so trends and ratios are expected to hold more tightly than absolute "
              "rates.</p>"]
+    parts.append("<h2>Numerics</h2>")
+    parts.append(_numerics_table(scenario_toml))
     parts.append("<h2>Fitted pre-worn geometry (Eq. 3)</h2>")
     parts.append(_table(
         ["quantity", "this study", "paper"],
@@ -96,8 +172,8 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
          _um(pre.get("cup_max_depth")), _um(pp["cup_max_depth"])],
         ["max depth, head (µm)", _um(sph.get("head_max_depth")), _um(ps["head_max_depth"]),
          _um(pre.get("head_max_depth")), _um(pp["head_max_depth"])],
-        ["cup / head volume", f"{sph.get('cup_to_head_volume', 0):.3g}", "≈ 1.1",
-         f"{pre.get('cup_to_head_volume', 0):.3g}", ""],
+        ["cup / head volume", f"{sph.get('cup_to_head_volume', 0):.3f}", "≈ 1.1",
+         f"{pre.get('cup_to_head_volume', 0):.3f}", ""],
         ["contact centre φ (degree)", f"{sph.get('contact_phi_deg', 0):.1f}", "135",
          f"{pre.get('contact_phi_deg', 0):.1f}", ""],
         ["h_min at the load peaks, last cycle (nm)",
@@ -107,6 +183,7 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
     parts.append("<h2>The study's numbers beside the paper's</h2>")
     parts.append(_table(["quantity", "spherical (this study)", "spherical (paper)",
                          "pre-worn (this study)", "pre-worn (paper)"], rows))
+    parts.append(_definitions(runs, scenario_toml))
     parts.append(_table(
         ["reduction by the pre-worn cup", "this study", "paper"],
         [["total wear", f"{100 * red['total']:.0f} %", "≈ 50 %"],
@@ -117,6 +194,15 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
     sim = paper["simulator"]
     parts.append("<h2>Against the hip simulator (the paper's Table 2)</h2>")
     others = [(k, v) for k, v in runs.items() if k not in ("spherical", "pre-worn")]
+    if "dry Archard" in runs:
+        dry = runs["dry Archard"]
+        parts.append(
+            "<p class='note'>dry Archard: the spherical joint's surfaces and gait worn by "
+            "k<sub>w</sub> p |v| with no film (the literature's dry-contact baseline): "
+            f"{dry.get('total_volume', 0) * 1e9:.4g} mm³ at the end, max depth "
+            f"{_um(dry.get('cup_max_depth'))} / {_um(dry.get('head_max_depth'))} µm (cup / "
+            "head). Its rate has no running-in stage, so its \u201crunning-in\u201d is only "
+            "its first update's.</p>")
     parts.append(_table(
         ["", "Al-Hajjar et al. 2013 (simulator)", "paper (spherical)", "this study (spherical)"]
         + [k for k, _ in others],
@@ -128,7 +214,9 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
     parts.append("<h2>Figures</h2>")
     for caption, p in figures.items():
         if Path(p).exists():
-            parts.append(f"<h3>{html.escape(caption)}</h3>{_img(p)}")
+            text = CAPTIONS.get(caption.split(" –")[0].strip(), "")
+            parts.append(f"<h3>{html.escape(caption)}</h3>{_img(p)}"
+                         + (f"<p class='note'>{html.escape(text)}</p>" if text else ""))
     if verification_rows is not None:
         from .verification import rows_to_table
 

@@ -80,6 +80,9 @@ def run_metrics(ds, inclination_deg: float) -> dict:
     * steady rate: the mean rate over the last quarter of the updates;
     * transition: the end of the first update after which every rate stays within 15 % of
       the steady rate;
+    * steady-window change: how much the rate changes across that last quarter, (last −
+      first) / steady rate (a rate still falling at the end is not steady: the report says
+      so beyond ±5 %);
     * contact centre: the wear-weighted mean (θ, φ) of the cup's wear.
     """
     mid, end, rate = _rates(ds)
@@ -98,6 +101,8 @@ def run_metrics(ds, inclination_deg: float) -> dict:
         "total_cycles": float(end[-1]),
         "running_in_rate": float(rate[0]),
         "steady_rate": steady,
+        "steady_window_change": (float(rate[-1] - rate[-tail]) / steady if steady > 0
+                                 else 0.0),
         "transition_cycles": transition,
         "total_volume": float(ds["total_volume"].values[-1]),
         "cup_volume": float(ds["cup_volume"].values[-1]),
@@ -215,6 +220,21 @@ def preworn_study(base: Scenario, out: Path, runner: Callable[[Scenario, Path], 
     m_s, m_p = sph.metrics, pre.metrics
     summary = {
         "units": "SI (m, m^3, m^3 per cycle, s); angles in degrees where the key says _deg",
+        "notes": {
+            "fit": "sigma, theta0, phi0 and their _stderr in radians; depth in m",
+            "rates": "cup + head wear volume per cycle (m^3); running-in: the first update's; "
+                     "steady: the mean over the last quarter of the updates; transition: the "
+                     "end of the first update after which every rate stays within 15 % of "
+                     "the steady rate (cycles); steady_window_change: (last - first rate of "
+                     "that quarter) / steady",
+            "reductions": "fractions (0-1) by which the pre-worn cup lowers each quantity",
+            "preworn_loses_running_in": "the pre-worn running-in rate is at most 1.25 x its "
+                                        "steady rate",
+            "wear_coefficient_times_total_cycles": "m^2/N (k_w in m^3/(N m) times cycles)",
+            "paper": "the paper's values (DESIGN §4); a [low, high] pair is a range read off "
+                     "its figures",
+            "scenario_hash": "SHA-256 of the base scenario the study was given",
+        },
         "scenario_hash": scenario_hash(base),
         "wear_coefficient_times_total_cycles": base.wear.wear_coefficient
         * base.numerics.total_cycles,
