@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 if TYPE_CHECKING:  # pragma: no cover
     from hipwear.gait import GaitSamples
@@ -234,25 +235,27 @@ def plot_wear_maps(ds, path: str | Path, section_phi_deg: float = 135.0,
     cup = ds["cup_depth"].values * 1e6
     head = ds["head_depth"].values * 1e6
     cycles = ds["map_cycles"].values / MC
-    for ax, field, t, p, name in ((axes[0][0], cup[-1], th, ph, "cup"),
-                                  (axes[0][1], head[-1], thh, phh, "head")):
+    # the section is the mesh column nearest section_phi_deg: drawn and labelled where it is
+    jc = _section_index(ph, section_phi_deg)
+    jh = _section_index(phh, section_phi_deg)
+    for ax, field, t, p, j, name in ((axes[0][0], cup[-1], th, ph, jc, "cup"),
+                                     (axes[0][1], head[-1], thh, phh, jh, "head")):
         top = max(float(field.max()), 1e-12)
         cs = ax.contourf(p, t, field, levels=np.linspace(0, top, 21), cmap="magma_r")
-        fig.colorbar(cs, ax=ax, label="linear wear (µm)")
-        ax.axvline(section_phi_deg, color="k", ls="--", lw=0.8)
+        fig.colorbar(cs, ax=ax, label="linear wear (µm)", ticks=MaxNLocator(6))
+        ax.axvline(p[j], color="k", ls="--", lw=0.8)
         ax.set_title(f"{name} after {_mc(cycles[-1])} Mc (max {top:.3f} µm)")
         ax.set_xlabel("φ (degree)")
         ax.set_ylabel("θ (degree)")
         if name == "head":
             ax.set_xlim(max(0, ph.min()), min(360, phh.max()))
     pick = np.unique(np.linspace(0, len(cycles) - 1, min(6, len(cycles))).round().astype(int))
-    jc = _section_index(ph, section_phi_deg)
-    jh = _section_index(phh, section_phi_deg)
-    for ax, field, t, j, name in ((axes[1][0], cup, th, jc, "cup"),
-                                  (axes[1][1], head, thh, jh, "head")):
+    for ax, field, t, p, j, name in ((axes[1][0], cup, th, ph, jc, "cup"),
+                                     (axes[1][1], head, thh, phh, jh, "head")):
         for i in pick:
             ax.plot(t, field[i][:, j], label=f"{_mc(cycles[i])} Mc")
-        ax.set_xlabel(f"θ (degree) on φ = {section_phi_deg:.0f}°")
+        ax.set_xlabel(f"θ (degree) on φ = {p[j]:.1f}° (the mesh column nearest "
+                      f"{section_phi_deg:.0f}°)")
         ax.set_ylabel(f"{name} linear wear (µm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -314,8 +317,9 @@ def plot_peak_films(datasets, labels, path: str | Path, roughness: float = 40e-9
 def plot_ml_sections(datasets, labels, path: str | Path, title: str | None = None) -> Path:
     """Cycle-averaged pressure and film on the medial–lateral section θ = 90° in the first and
     the last cycle of each run (the paper's Fig. 9)."""
+    # one pressure axis and one film axis for all joints, so that they compare at a glance
     fig, axes = plt.subplots(2, len(datasets), figsize=(5.5 * len(datasets), 6.5),
-                             constrained_layout=True, squeeze=False, sharex=True)
+                             constrained_layout=True, squeeze=False, sharex=True, sharey="row")
     for c, (ds, lab) in enumerate(zip(datasets, labels)):
         ph = ds["phi_deg"].values
         for tag, ls in (("first", "--"), ("last", "-")):
