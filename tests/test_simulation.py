@@ -588,3 +588,20 @@ def test_the_corrected_start_takes_the_static_change_exactly_and_the_coarse_chan
     got = _corrected_start(c, m, ref, np.zeros_like(dhs),
                            _WarmCycle(o_p - 1e7, o_e, o_h - 1e-6))
     assert np.all(got.p == 0.0) and np.array_equal(got.h, 0.5 * f_h)
+
+
+def test_a_stamp_is_rewritten_only_when_it_changes(tmp_path, monkeypatch):
+    # studies and sweep cases share results.write_stamp: atomic, and untouched when equal
+    import hipwear.results as results
+
+    stamp = tmp_path / "scenario.hash"
+    writes = []
+    real = results.atomic_write_text
+    monkeypatch.setattr(results, "atomic_write_text",
+                        lambda p, text, **k: writes.append(text) or real(p, text, **k))
+    results.write_stamp(stamp, "abc")
+    results.write_stamp(stamp, "abc")
+    assert writes == ["abc\n"] and stamp.read_text() == "abc\n"
+    results.write_stamp(stamp, "def")
+    assert writes == ["abc\n", "def\n"] and stamp.read_text() == "def\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["scenario.hash"]  # no temporary left

@@ -1210,13 +1210,13 @@ def save_scenario(s: Scenario, path: str | Path) -> None:
     """Write :func:`dump_scenario` to ``path`` (UTF-8), atomically: a kill while it writes
     leaves the old file or the new one, never an empty one (which would load as the
     ``paper`` preset)."""
-    from .results import atomic_write
+    from .results import atomic_write_text
 
     text = dump_scenario(s)
     try:
         if not Path(path).parent.is_dir():  # atomic_write would make it: a plain write fails
             raise FileNotFoundError(2, "No such file or directory", str(path))
-        atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+        atomic_write_text(path, text, encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"config file '{path}': cannot be written ({exc.strerror})") from None
 

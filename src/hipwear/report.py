@@ -27,12 +27,10 @@ def _img(path: Path) -> str:
     return f'<img alt="{html.escape(Path(path).stem)}" src="data:image/png;base64,{data}">'
 
 
-def _definitions(runs: dict, scenario_toml: str) -> str:
+def _definitions(runs: dict, scenario: dict) -> str:
     """What the rates and the transition are (``studies.run_metrics``), which run is not
-    steady at its end, and what h_min cannot go below."""
-    import tomllib
-
-    h_b = tomllib.loads(scenario_toml).get("wear", {}).get("boundary_film")
+    steady at its end, and what h_min cannot go below (``scenario``: the TOML as a dict)."""
+    h_b = scenario.get("wear", {}).get("boundary_film")
     out = ["<p class='note'>Rates are the cup + head wear volume per million cycles (Mc). "
            "Running-in rate: the first update's; steady-state rate: the mean over the last "
            "quarter of the updates; transition: the end of the first update after which every "
@@ -100,13 +98,13 @@ CAPTIONS = {
 }
 
 
-def _numerics_table(scenario_toml: str) -> str:
+def _numerics_table(scenario: dict) -> str:
     """The study's numerics beside the ``paper`` preset's (the paper's)."""
     import tomllib
 
     from .config import dump_scenario, preset
 
-    mine = tomllib.loads(scenario_toml).get("numerics", {})
+    mine = scenario.get("numerics", {})
     paper = tomllib.loads(dump_scenario(preset("paper")))["numerics"]
 
     def mesh(d):
@@ -130,6 +128,9 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
                  verification_rows=None, path: str | Path = "report.html") -> Path:
     """Write the report: scenario, fit, the study's numbers beside the paper's and the
     simulator's (Table 2), the figures, and the verification table."""
+    import tomllib
+
+    scenario = tomllib.loads(scenario_toml)
     runs = summary["runs"]
     paper = summary["paper"]
     sph = runs.get("spherical", {})
@@ -146,7 +147,7 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
              "available), so trends and ratios are expected to hold more tightly than absolute "
              "rates.</p>"]
     parts.append("<h2>Numerics</h2>")
-    parts.append(_numerics_table(scenario_toml))
+    parts.append(_numerics_table(scenario))
     parts.append("<h2>Fitted pre-worn geometry (Eq. 3)</h2>")
     parts.append(_table(
         ["quantity", "this study", "paper"],
@@ -183,7 +184,7 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
     parts.append("<h2>The study's numbers beside the paper's</h2>")
     parts.append(_table(["quantity", "spherical (this study)", "spherical (paper)",
                          "pre-worn (this study)", "pre-worn (paper)"], rows))
-    parts.append(_definitions(runs, scenario_toml))
+    parts.append(_definitions(runs, scenario))
     parts.append(_table(
         ["reduction by the pre-worn cup", "this study", "paper"],
         [["total wear", f"{100 * red['total']:.0f} %", "≈ 50 %"],

@@ -153,6 +153,20 @@ def atomic_write(path: str | Path, write) -> Path:
     return path
 
 
+def atomic_write_text(path: str | Path, text: str, encoding: str | None = None) -> Path:
+    """:func:`atomic_write` of a text file."""
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding=encoding))
+
+
+def write_stamp(path: str | Path, scenario_hash: str) -> None:
+    """Write a run directory's ``scenario.hash`` stamp, atomically and only when it differs:
+    an empty stamp read back after a kill would count as another scenario and discard the
+    directory's checkpoint."""
+    path = Path(path)
+    if not (path.exists() and path.read_text().strip() == scenario_hash):
+        atomic_write_text(path, scenario_hash + "\n")
+
+
 def write_dataset(ds: xr.Dataset, path: str | Path) -> Path:
     """Write ``ds`` to NetCDF4 (h5netcdf) atomically."""
     return atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="h5netcdf"))

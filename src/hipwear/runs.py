@@ -36,10 +36,9 @@ def save_run_options(out: Path, **options) -> None:
     """Write the options a run was started with to ``out/run.json`` (read by resume)."""
     import json
 
-    from .results import atomic_write
+    from .results import atomic_write_text
 
-    text = json.dumps(options, sort_keys=True) + "\n"
-    atomic_write(Path(out) / "run.json", lambda tmp: Path(tmp).write_text(text))
+    atomic_write_text(Path(out) / "run.json", json.dumps(options, sort_keys=True) + "\n")
 
 
 def load_run_options(out: Path) -> dict:
@@ -102,11 +101,10 @@ def finish_run(model, sim, state, out: Path) -> Path:
     """Write the scalar history, the figures and, last, the result file of a finished run
     (module docstring: a directory with ``result.nc`` holds them all)."""
     from .plots import plot_step_wear, plot_volumes, plot_wear_maps, plot_wear_rate
-    from .results import atomic_write, history_csv, simulation_dataset, write_dataset
+    from .results import atomic_write_text, history_csv, simulation_dataset, write_dataset
 
     ds = simulation_dataset(model, state, sim.cup_sampler)
-    text = history_csv(ds)
-    atomic_write(out / "history.csv", lambda tmp: Path(tmp).write_text(text))
+    atomic_write_text(out / "history.csv", history_csv(ds))
     label = model.scenario.name or "run"
     plot_volumes([ds], [label], out / RUN_FIGURES[0])
     plot_wear_rate([ds], [label], out / RUN_FIGURES[1])

@@ -129,7 +129,7 @@ def run_metrics(ds, inclination_deg: float) -> dict:
 def execute_run(scenario: Scenario, directory: Path, label: str,
                 runner: Callable[[Scenario, Path], None]) -> RunOutcome:
     """Run ``scenario`` in ``directory`` (or read it back if it finished there before)."""
-    from .results import atomic_write, read_dataset
+    from .results import read_dataset, write_stamp
 
     directory.mkdir(parents=True, exist_ok=True)
     done = directory / "result.nc"
@@ -141,9 +141,7 @@ def execute_run(scenario: Scenario, directory: Path, label: str,
                 if (directory / name).exists():
                     (directory / name).unlink()
         save_scenario(scenario, directory / "scenario.toml")
-        if not (stamp.exists() and stamp.read_text().strip() == h):
-            # atomic: an empty stamp read back after a kill would discard the checkpoint
-            atomic_write(stamp, lambda tmp: Path(tmp).write_text(h + "\n"))
+        write_stamp(stamp, h)
         runner(scenario, directory)
     ds = read_dataset(done)
     return RunOutcome(label, scenario, directory, ds,

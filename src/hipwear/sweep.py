@@ -554,7 +554,7 @@ def _simulate(sc: Scenario, d: Path, h: str, figures: bool, map_every: int) -> N
         run_in_directory(sc, d, map_every=map_every, progress=False, processes=False)
         return
     from .model import build_model
-    from .results import atomic_write, history_csv, simulation_dataset, write_dataset
+    from .results import atomic_write_text, history_csv, simulation_dataset, write_dataset
     from .simulation import CheckpointError, Simulation, load_checkpoint, save_checkpoint
 
     model = build_model(sc)
@@ -568,8 +568,7 @@ def _simulate(sc: Scenario, d: Path, h: str, figures: bool, map_every: int) -> N
             ck.unlink()
     state = sim.run(state or sim.initial_state(), lambda st: save_checkpoint(st, ck, h))
     ds = simulation_dataset(model, state, sim.cup_sampler)
-    text = history_csv(ds)
-    atomic_write(d / "history.csv", lambda tmp: Path(tmp).write_text(text))
+    atomic_write_text(d / "history.csv", history_csv(ds))
     write_dataset(ds, d / "result.nc")  # last, as runs.finish_run
 
 
@@ -606,14 +605,10 @@ def run_case(scenario_toml_text: str, case_dir: str, figures: bool = False,
                 for name in ("checkpoint.npz", "result.nc", "metrics.json", "error.json"):
                     with contextlib.suppress(FileNotFoundError):
                         (d / name).unlink()
-            from .results import atomic_write
+            from .results import atomic_write_text, write_stamp
 
-            text = dump_scenario(sc)
-            atomic_write(d / "scenario.toml", lambda tmp: Path(tmp).write_text(
-                text, encoding="utf-8"))
-            if not (stamp.exists() and stamp.read_text().strip() == h):
-                # atomic: an empty stamp read back after a kill would discard the checkpoint
-                atomic_write(stamp, lambda tmp: Path(tmp).write_text(h + "\n"))
+            atomic_write_text(d / "scenario.toml", dump_scenario(sc), encoding="utf-8")
+            write_stamp(stamp, h)
             try:
                 _simulate(sc, d, h, figures, map_every)
                 from .results import read_dataset

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 __all__ = ["Row", "CASES", "case_names", "register", "run_all", "rows_to_table"]
 
@@ -128,10 +128,13 @@ def run_all(select: str | None = None) -> list[Row]:
     for name, fn in _ordered_cases():
         if not selected(name, select):
             continue
+        label = case_label(name)
         try:
-            rows.extend(fn())
+            # every row under its case's label (the one -k also matches), whatever the case
+            # function wrote
+            rows.extend(r if r.case == label else replace(r, case=label) for r in fn())
         except Exception as exc:  # a crashing case is a failing case, reported as such
-            rows.append(Row(case_label(name), f"error: {type(exc).__name__}: {exc}", math.nan,
+            rows.append(Row(label, f"error: {type(exc).__name__}: {exc}", math.nan,
                             math.nan, math.nan, 0.0, False))
     return rows
 
