@@ -57,15 +57,15 @@ ROWS = [
     ("spherical: h_min at the two load peaks, last cycle (nm)",
      lambda s: s["runs"]["spherical"].get("h_min_peaks_last_cycle"),
      PAPER_VALUES["spherical"]["h_min_peaks"], 1e9),
-    ("pre-worn: running-in rate (mm³/Mc)", lambda s: s["runs"]["pre-worn"]["running_in_rate"],
+    ("pre-worn: running-in rate (mm³/Mc)", lambda s: s["runs"]["preworn"]["running_in_rate"],
      PAPER_VALUES["preworn"]["running_in_rate"], RATE),
-    ("pre-worn: steady rate (mm³/Mc)", lambda s: s["runs"]["pre-worn"]["steady_rate"],
+    ("pre-worn: steady rate (mm³/Mc)", lambda s: s["runs"]["preworn"]["steady_rate"],
      PAPER_VALUES["preworn"]["steady_rate"], RATE),
-    ("pre-worn: transition (Mc)", lambda s: s["runs"]["pre-worn"]["transition_cycles"],
+    ("pre-worn: transition (Mc)", lambda s: s["runs"]["preworn"]["transition_cycles"],
      PAPER_VALUES["preworn"]["transition_cycles"], 1e-6),
-    ("pre-worn: max depth cup (µm)", lambda s: s["runs"]["pre-worn"]["cup_max_depth"],
+    ("pre-worn: max depth cup (µm)", lambda s: s["runs"]["preworn"]["cup_max_depth"],
      PAPER_VALUES["preworn"]["cup_max_depth"], 1e6),
-    ("pre-worn: max depth head (µm)", lambda s: s["runs"]["pre-worn"]["head_max_depth"],
+    ("pre-worn: max depth head (µm)", lambda s: s["runs"]["preworn"]["head_max_depth"],
      PAPER_VALUES["preworn"]["head_max_depth"], 1e6),
     ("reduction of total wear", lambda s: s["reductions"]["total"],
      PAPER_VALUES["reductions"]["total"], 1.0),
@@ -79,22 +79,27 @@ ROWS = [
      tuple(r / PAPER_VALUES["spherical"]["steady_rate"]
            for r in PAPER_VALUES["spherical"]["running_in_rate"]), 1.0),
     ("pre-worn: running-in rate / steady rate",
-     lambda s: s["runs"]["pre-worn"]["running_in_rate"] / s["runs"]["pre-worn"]["steady_rate"],
+     lambda s: s["runs"]["preworn"]["running_in_rate"] / s["runs"]["preworn"]["steady_rate"],
      PAPER_VALUES["preworn"]["running_in_rate"] / PAPER_VALUES["preworn"]["steady_rate"], 1.0),
     ("pre-worn: running-in ≤ 1.25 × steady (no running-in stage)",
      lambda s: s.get("preworn_loses_running_in"), False, 1.0),
     ("dry Archard: steady rate (mm³/Mc)",
-     lambda s: s["runs"].get("dry Archard", {}).get("steady_rate"), None, RATE),
+     lambda s: s["runs"].get("dry", {}).get("steady_rate"), None, RATE),
 ]
 
 
-RUN_DIRS = {"spherical": "spherical", "pre-worn": "preworn", "dry Archard": "dry"}
+RUN_DIRS = ("spherical", "preworn", "dry")
+# a summary.json written before session 45 keyed its runs by their labels
+OLD_KEYS = {"pre-worn": "preworn", "dry Archard": "dry"}
 
 
 def load_study(path: Path) -> dict:
-    """The study's ``summary.json``, or what a study in progress has so far."""
+    """The study's ``summary.json`` (its runs keyed by their directories, as since session
+    45), or what a study in progress has so far."""
     if (path / "summary.json").exists():
-        return json.loads((path / "summary.json").read_text())
+        s = json.loads((path / "summary.json").read_text())
+        s["runs"] = {OLD_KEYS.get(k, k): v for k, v in s["runs"].items()}
+        return s
     from hipwear.config import load_scenario
     from hipwear.results import read_dataset
     from hipwear.studies import run_metrics
@@ -102,11 +107,11 @@ def load_study(path: Path) -> dict:
     partial: dict = {"runs": {}}
     if (path / "fit.json").exists():
         partial["fit"] = json.loads((path / "fit.json").read_text())
-    for label, sub in RUN_DIRS.items():
+    for sub in RUN_DIRS:
         done = path / sub / "result.nc"
         if done.exists():
             sc = load_scenario(path / sub / "scenario.toml")
-            partial["runs"][label] = run_metrics(read_dataset(done),
+            partial["runs"][sub] = run_metrics(read_dataset(done),
                                                  sc.bearing.inclination_deg)
     if not partial["runs"]:
         raise SystemExit(f"{path}: no summary.json and no finished run")

@@ -10,7 +10,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
+from matplotlib.ticker import (  # noqa: E402
+    FuncFormatter,
+    LogLocator,
+    MaxNLocator,
+    NullFormatter,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from hipwear.gait import GaitSamples
@@ -150,6 +155,7 @@ def plot_ml_section(ds_list, labels, path: str | Path, title: str | None = None)
     axes[0].set_ylabel("mean pressure (MPa)")
     axes[1].set_ylabel("mean film (nm)")
     axes[1].set_yscale("log")
+    _plain_log_ticks(axes[1].yaxis)
     axes[1].set_xlabel("φ on θ = 90° (degree)")
     for ax in axes:
         ax.grid(alpha=0.3)
@@ -198,19 +204,57 @@ def plot_volumes(datasets, labels, path: str | Path, title: str | None = None) -
 def plot_wear_rate(datasets, labels, path: str | Path, title: str | None = None) -> Path:
     """Total (cup + head) wear rate per update against cycles (the paper's Fig. 4)."""
     fig, ax = plt.subplots(figsize=(6.5, 4.2), constrained_layout=True)
+    rates = []
     for ds, lab in zip(datasets, labels):
         c_end = ds["cycles"].values
         c_start = c_end - ds["update_cycles"].values
         mid = 0.5 * (c_start + c_end) / MC
-        ax.plot(mid, ds["total_rate"].values * MM3 * MC, "-o", ms=3, label=lab)
+        rate = ds["total_rate"].values * MM3 * MC
+        rates.append(rate)
+        ax.plot(mid, rate, "-o", ms=3, label=lab)
     ax.set_xlabel("cycles (million)")
     ax.set_ylabel("wear rate, cup + head (mm³/Mc)")
-    ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
+    if _rate_axis_is_log(rates):
+        # a run far above the others (the dry baseline, ~30× the lubricated steady rates)
+        # would press them flat on a linear axis: a log axis, its ticks in plain numbers
+        ax.set_yscale("log")
+        _plain_log_ticks(ax.yaxis)
+        values = np.concatenate([np.ravel(r) for r in rates])
+        values = values[np.isfinite(values)]
+        ax.set_ylim(_one_two_five(values.min(), down=True), _one_two_five(values.max()))
+    else:
+        ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     if title:
         ax.set_title(title)
     return _save(fig, path)
+
+
+def _rate_axis_is_log(rates, spread: float = 10.0) -> bool:
+    """Whether Fig. 4 needs a log axis: every rate positive and the largest over ``spread``
+    × the smallest (a linear axis from 0 shows a tenth of its height at best)."""
+    values = np.concatenate([np.ravel(r) for r in rates]) if rates else np.zeros(0)
+    values = values[np.isfinite(values)]
+    return bool(values.size and values.min() > 0 and values.max() > spread * values.min())
+
+
+def _plain_log_ticks(axis) -> None:
+    """Label a log axis at 1, 2 and 5 of each decade in plain numbers (0.05, 0.2, 100), not
+    only at the decades."""
+    axis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.6g}"))
+    axis.set_minor_locator(LogLocator(base=10.0, subs=(3.0, 4.0, 6.0, 7.0, 8.0, 9.0)))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _one_two_five(v: float, down: bool = False) -> float:
+    """The nearest of 1, 2, 5 × 10ⁿ at or below (``down``) or at or above ``v`` > 0, so that
+    a log axis ends on labelled ticks."""
+    e = np.floor(np.log10(v))
+    steps = [m * 10.0 ** k for k in (e - 1, e, e + 1) for m in (1.0, 2.0, 5.0)]
+    return max(x for x in steps if x <= v * (1 + 1e-12)) if down else min(
+        x for x in steps if x >= v * (1 - 1e-12))
 
 
 def _mc(mc: float) -> str:
@@ -226,7 +270,8 @@ def plot_wear_maps(ds, path: str | Path, section_phi_deg: float = 135.0,
                    title: str | None = None) -> Path:
     """Wear contours of cup and head after the run and the depth development on the section
     φ = 135° (the paper's Figs. 5–6). The head map is on the head mesh (head frame, which
-    coincides with the cup frame at t = 0)."""
+    coincides with the cup frame at t = 0); both maps share one colour scale, both sections
+    one depth axis."""
     fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.5), constrained_layout=True)
     th = ds["theta_deg"].values
     ph = ds["phi_deg"].values
@@ -238,13 +283,14 @@ def plot_wear_maps(ds, path: str | Path, section_phi_deg: float = 135.0,
     # the section is the mesh column nearest section_phi_deg: drawn and labelled where it is
     jc = _section_index(ph, section_phi_deg)
     jh = _section_index(phh, section_phi_deg)
+    # one colour scale for cup and head, so that their depths compare at a glance
+    top = max(float(cup[-1].max()), float(head[-1].max()), 1e-12)
     for ax, field, t, p, j, name in ((axes[0][0], cup[-1], th, ph, jc, "cup"),
                                      (axes[0][1], head[-1], thh, phh, jh, "head")):
-        top = max(float(field.max()), 1e-12)
         cs = ax.contourf(p, t, field, levels=np.linspace(0, top, 21), cmap="magma_r")
         fig.colorbar(cs, ax=ax, label="linear wear (µm)", ticks=MaxNLocator(6))
         ax.axvline(p[j], color="k", ls="--", lw=0.8)
-        ax.set_title(f"{name} after {_mc(cycles[-1])} Mc (max {top:.3f} µm)")
+        ax.set_title(f"{name} after {_mc(cycles[-1])} Mc (max {float(field.max()):.3f} µm)")
         ax.set_xlabel("φ (degree)")
         ax.set_ylabel("θ (degree)")
         if name == "head":
@@ -259,29 +305,45 @@ def plot_wear_maps(ds, path: str | Path, section_phi_deg: float = 135.0,
         ax.set_ylabel(f"{name} linear wear (µm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
+    # the sections on one depth axis too, as the maps share their colour scale
+    lo = min(ax.get_ylim()[0] for ax in axes[1])
+    hi = max(ax.get_ylim()[1] for ax in axes[1])
+    for ax in axes[1]:
+        ax.set_ylim(lo, hi)
     if title:
         fig.suptitle(title)
     return _save(fig, path)
+
+
+def _step_wear_panel(ax, ds, tag: str, title: str) -> None:
+    """One cycle's share of wear per time step, head stacked on cup (%), with red dots on the
+    cup's share at the cycle's two load peaks (the instants of Fig. 8, as in the paper's
+    Fig. 7b) where the dataset has them."""
+    t = ds["step_time"].values
+    period = t[1] * len(t)
+    cup = ds[f"{tag}_cycle_cup_step_volume"].values
+    head = ds[f"{tag}_cycle_head_step_volume"].values
+    total = max(float(cup.sum() + head.sum()), 1e-300)
+    x = 100 * t / period
+    width = 100.0 / len(t)
+    ax.bar(x, 100 * cup / total, width=width, label="cup", color="C0")
+    ax.bar(x, 100 * head / total, width=width, bottom=100 * cup / total, label="head",
+           color="C1")
+    if f"{tag}_cycle_peak_step" in ds:
+        k = ds[f"{tag}_cycle_peak_step"].values.astype(int)
+        ax.plot(x[k], 100 * cup[k] / total, "o", color="red", ms=5, zorder=3,
+                label="cup at the load peaks (Fig. 8)")
+    ax.set_xlabel("gait cycle (%)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
 
 
 def plot_step_wear(ds, path: str | Path, title: str | None = None) -> Path:
     """Share of the cycle's wear produced at each time step, head stacked on cup, for the first
     and the last cycle (the paper's Fig. 7)."""
     fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.0), constrained_layout=True, sharey=True)
-    t = ds["step_time"].values
-    period = t[1] * len(t)
     for ax, tag in zip(axes, ("first", "last")):
-        cup = ds[f"{tag}_cycle_cup_step_volume"].values
-        head = ds[f"{tag}_cycle_head_step_volume"].values
-        total = max(float(cup.sum() + head.sum()), 1e-300)
-        x = 100 * t / period
-        width = 100.0 / len(t)
-        ax.bar(x, 100 * cup / total, width=width, label="cup", color="C0")
-        ax.bar(x, 100 * head / total, width=width, bottom=100 * cup / total, label="head",
-               color="C1")
-        ax.set_xlabel("gait cycle (%)")
-        ax.set_title(f"{tag} cycle")
-        ax.grid(alpha=0.3)
+        _step_wear_panel(ax, ds, tag, f"{tag} cycle")
     axes[0].set_ylabel("share of the cycle's wear (%)")
     axes[0].legend(fontsize=8)
     axes[0].set_ylim(bottom=0.0)  # after every bar: the axes share y
@@ -333,6 +395,7 @@ def plot_ml_sections(datasets, labels, path: str | Path, title: str | None = Non
         axes[0][c].set_ylabel("mean pressure (MPa)")
         axes[1][c].set_ylabel("mean film (nm)")
         axes[1][c].set_yscale("log")
+        _plain_log_ticks(axes[1][c].yaxis)
         axes[1][c].set_xlabel("φ on θ = 90° (degree)")
         for ax in axes[:, c]:
             ax.grid(alpha=0.3)
@@ -348,20 +411,8 @@ def plot_step_wear_runs(datasets, labels, path: str | Path) -> Path:
     fig, axes = plt.subplots(rows, 2, figsize=(11.0, 3.6 * rows), constrained_layout=True,
                              squeeze=False, sharey=True)
     for r, (ds, lab) in enumerate(zip(datasets, labels)):
-        t = ds["step_time"].values
-        period = t[1] * len(t)
         for c, tag in enumerate(("first", "last")):
-            ax = axes[r][c]
-            cup = ds[f"{tag}_cycle_cup_step_volume"].values
-            head = ds[f"{tag}_cycle_head_step_volume"].values
-            total = max(float(cup.sum() + head.sum()), 1e-300)
-            x = 100 * t / period
-            ax.bar(x, 100 * cup / total, width=100.0 / len(t), label="cup", color="C0")
-            ax.bar(x, 100 * head / total, width=100.0 / len(t), bottom=100 * cup / total,
-                   label="head", color="C1")
-            ax.set_title(f"{lab}: {tag} cycle", fontsize=9)
-            ax.set_xlabel("gait cycle (%)")
-            ax.grid(alpha=0.3)
+            _step_wear_panel(axes[r][c], ds, tag, f"{lab}: {tag} cycle")
         axes[r][0].set_ylabel("share of the cycle's wear (%)")
         axes[r][0].legend(fontsize=8)
     axes[0][0].set_ylim(bottom=0.0)  # after every bar: the axes share y

@@ -35,7 +35,8 @@ def _definitions(runs: dict, scenario: dict) -> str:
            "Running-in rate: the first update's; steady-state rate: the mean over the last "
            "quarter of the updates; transition: the end of the first update after which every "
            "rate stays within 15 % of the steady rate."]
-    for name, m in runs.items():
+    for key, m in runs.items():
+        name = m.get("label", key)
         ch = m.get("steady_window_change")
         if ch is not None and abs(ch) > 0.05:
             out.append(f" The {html.escape(name)} run's rate still changes by {100 * ch:+.0f} % "
@@ -82,19 +83,21 @@ CAPTIONS = {
               "wear nearly the same volume, so the two curves overlap. A panel marked "
               "\u201cown scale\u201d wears far more than the others and has its own axis.",
     "Fig. 4": "Total (cup + head) wear rate of each update, in mm³ per million cycles (Mc), "
-              "drawn over the update's cycles.",
+              "drawn over the update's cycles. Where the rates are more than 10× apart (the "
+              "dry baseline beside the lubricated runs) the axis is logarithmic.",
     "Fig. 5": "Linear wear of the cup (left, cup frame) and of the head (right, head frame: "
               "the cup frame at t = 0) after the last update, and the depth along the "
               "section at φ = 90° + inclination (dashed line; the mesh column nearest it) at "
-              "several cycle counts below.",
+              "several cycle counts below. Cup and head share one colour scale and one depth axis.",
     "Fig. 6": "As Fig. 5 for this joint: the wear only, not the cup's machined departure "
               "from the sphere (the fitted Gaussian dimple of the pre-worn cup).",
     "Fig. 7": "Share of a cycle's wear (cup and head stacked) produced in each time step, "
-              "first and last cycle.",
+              "first and last cycle; the red dots mark the cup's share at the cycle's two "
+              "load peaks, the instants of Fig. 8 (as in the paper's Fig. 7b).",
     "Fig. 8": "Film thickness at the two load peaks of the last cycle; the white line is "
               "λ = h/R_a = 3: the surfaces wear only where the film is thinner (λ < 3).",
     "Fig. 9": "Cycle-averaged pressure and film on the medial–lateral section (θ = 90°), "
-              "first and last cycle.",
+              "first and last cycle; the film on a log axis.",
 }
 
 
@@ -134,7 +137,7 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
     runs = summary["runs"]
     paper = summary["paper"]
     sph = runs.get("spherical", {})
-    pre = runs.get("pre-worn", {})
+    pre = runs.get("preworn", {})
     fit = summary["fit"]
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>hipwear study</title>"
              f"<style>{_CSS}</style></head><body>",
@@ -194,9 +197,9 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
           "yes" if summary["preworn_loses_running_in"] else "no", "yes (transition by 0.25 Mc)"]]))
     sim = paper["simulator"]
     parts.append("<h2>Against the hip simulator (the paper's Table 2)</h2>")
-    others = [(k, v) for k, v in runs.items() if k not in ("spherical", "pre-worn")]
-    if "dry Archard" in runs:
-        dry = runs["dry Archard"]
+    others = [(k, v) for k, v in runs.items() if k not in ("spherical", "preworn")]
+    if "dry" in runs:
+        dry = runs["dry"]
         parts.append(
             "<p class='note'>dry Archard: the spherical joint's surfaces and gait worn by "
             "k<sub>w</sub> p |v| with no film (the literature's dry-contact baseline): "
@@ -206,7 +209,7 @@ def study_report(summary: dict, figures: dict[str, Path], scenario_toml: str,
             "its first update's.</p>")
     parts.append(_table(
         ["", "Al-Hajjar et al. 2013 (simulator)", "paper (spherical)", "this study (spherical)"]
-        + [k for k, _ in others],
+        + [v.get("label", k) for k, v in others],
         [["running-in rate (mm³/Mc)", _rate(sim["running_in_rate"]),
           _rate(ps["running_in_rate"]), _rate(sph.get("running_in_rate"))]
          + [_rate(v.get("running_in_rate")) for _, v in others],

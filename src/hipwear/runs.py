@@ -109,8 +109,8 @@ def finish_run(model, sim, state, out: Path) -> Path:
     plot_volumes([ds], [label], out / RUN_FIGURES[0])
     plot_wear_rate([ds], [label], out / RUN_FIGURES[1])
     plot_wear_maps(ds, out / RUN_FIGURES[2],
-                   section_phi_deg=90.0 + model.scenario.bearing.inclination_deg)
-    plot_step_wear(ds, out / RUN_FIGURES[3])
+                   section_phi_deg=90.0 + model.scenario.bearing.inclination_deg, title=label)
+    plot_step_wear(ds, out / RUN_FIGURES[3], title=label)
     path = write_dataset(ds, out / "result.nc")
     return path
 

@@ -213,7 +213,7 @@ def preworn_study(base: Scenario, out: Path, runner: Callable[[Scenario, Path], 
             runs.append(execute_run(_with_mode(spherical, "dry", "dry Archard"), out / "dry",
                                     "dry Archard", runner))
         except ConvergenceError as exc:  # the baseline is a contrast: report, do not abort
-            failures["dry Archard"] = str(exc)
+            failures["dry"] = str(exc)
             log(f"   the dry baseline failed and is left out: {str(exc)[:300]}")
     m_s, m_p = sph.metrics, pre.metrics
     summary = {
@@ -231,13 +231,16 @@ def preworn_study(base: Scenario, out: Path, runner: Callable[[Scenario, Path], 
             "wear_coefficient_times_total_cycles": "m^2/N (k_w in m^3/(N m) times cycles)",
             "paper": "the paper's values (DESIGN §4); a [low, high] pair is a range read off "
                      "its figures",
+            "runs": "keyed by the run's directory under the study; label: its name in the "
+                    "figures and the report",
             "scenario_hash": "SHA-256 of the base scenario the study was given",
         },
         "scenario_hash": scenario_hash(base),
         "wear_coefficient_times_total_cycles": base.wear.wear_coefficient
         * base.numerics.total_cycles,
         "fit": fit.to_dict(),
-        "runs": {r.label: r.metrics for r in runs},
+        # keyed by the run's directory (spherical, preworn, dry, ...), as the paper block is
+        "runs": {r.directory.name: {"label": r.label, **r.metrics} for r in runs},
         "reductions": {
             "total": 1.0 - m_p["total_volume"] / m_s["total_volume"],
             "steady": 1.0 - m_p["steady_rate"] / m_s["steady_rate"],
