@@ -115,12 +115,25 @@ def test_bad_config_gives_one_clear_message(tmp_path):
     assert "bearing.radial_clearance" in res.output and "Traceback" not in res.output
 
 
-def test_cycle_command_writes_netcdf_and_figures(tmp_path):
+def test_cycle_command_writes_netcdf_and_figures(tmp_path, monkeypatch):
+    import hipwear.plots as plots
+
+    titles = {}
+    save = plots._save
+
+    def keep(fig, path):  # saved as ever; what each figure's title says is kept
+        titles[Path(path).name] = fig.get_suptitle()
+        return save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", keep)
     cfg = tmp_path / "c.toml"
-    cfg.write_text("[numerics]\nn_theta = 24\nn_phi = 24\nsteps_per_cycle = 8\n")
+    cfg.write_text('name = "trial cup"\n'
+                   "[numerics]\nn_theta = 24\nn_phi = 24\nsteps_per_cycle = 8\n")
     out = tmp_path / "cyc"
     res = runner.invoke(app, ["cycle", str(cfg), "-o", str(out)])
     assert res.exit_code == 0, res.output
+    assert titles == {k: "trial cup" for k in ("cycle.png", "film_contours.png",
+                                               "ml_section.png")}
     with xr.open_dataset(out / "cycle.nc", engine="h5netcdf") as ds:
         assert ds.sizes["step"] == 8
         assert float(ds["load_residual"].max()) <= 1e-4

@@ -208,10 +208,11 @@ def cycle(
 
     save_scenario(scenario, out / "scenario.toml")
     plot_gait(s, out / "gait.png")
-    plot_cycle(ds, out / "cycle.png")
+    name = scenario.name or None  # the figures say which scenario they are
+    plot_cycle(ds, out / "cycle.png", title=name)
     plot_film_contours(ds, out / "film_contours.png", steps=load_peaks(s.load),
-                       roughness=scenario.wear.roughness)
-    plot_ml_section([ds], ["cycle mean"], out / "ml_section.png")
+                       roughness=scenario.wear.roughness, title=name)
+    plot_ml_section([ds], ["cycle mean"], out / "ml_section.png", title=name)
     typer.echo(
         f"periodic after {cyc.cycles} cycle(s); h_min over the cycle "
         f"{cyc.h_min.min() * 1e9:.2f} nm, "
