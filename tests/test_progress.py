@@ -95,3 +95,32 @@ def test_a_run_logged_to_a_file_shows_its_updates(tmp_path):
     assert lines[0].startswith("tiny update 0/2 0 cycles")
     assert lines[-1].startswith("tiny update 2/2 0.500 Mc")
     assert "mm³/Mc elapsed" in lines[-1] and " ETA " in lines[-1]
+
+
+def test_the_sweep_bar_fits_an_80_column_terminal():
+    # the live bar of `hipwear sweep` on an 80-column terminal keeps its bar, elapsed time
+    # and ETA with a failure and an invalid case counted (at rich's default 40-column bar
+    # the line was too wide and lost them); counts of zero are left out
+    from hipwear.cli import _counts, _fit_counts, _sweep_progress
+
+    clock = Clock()
+    prog, task = _sweep_progress(120, "cases")
+    prog.get_time = clock
+    counts = _counts((30, "ok (10 reused)"), (2, "running"), (1, "failed"), (1, "invalid"))
+    assert counts == "30 ok (10 reused), 2 running, 1 failed, 1 invalid"
+    assert _counts((0, "ok"), (2, "running"), (0, "failed")) == "0 ok, 2 running"
+    assert _fit_counts(prog, "cases", 120, counts) == counts  # not a terminal: a log line
+    console = Console(file=io.StringIO(), width=80, force_terminal=True, color_system=None)
+    prog.live.console = console
+    prog.plain = False
+    fitted = _fit_counts(prog, "cases", 120, counts)
+    assert fitted.endswith("…") and counts.startswith(fitted[:-1])
+    clock.t += 10.0
+    prog.update(task, completed=35, counts=fitted)
+    console.print(prog.make_tasks_table(prog.tasks))
+    line = console.file.getvalue().rstrip("\n")
+    assert "\n" not in line and len(line) <= 80, line
+    assert "━" in line and "35/120 finished" in line and fitted in line, line
+    assert "elapsed 0:00:" in line and line.endswith(("ETA -:--:--", "ETA 0:00:00")), line
+    console.width = 200  # a wide terminal: the counts whole
+    assert _fit_counts(prog, "cases", 120, counts) == counts

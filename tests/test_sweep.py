@@ -262,6 +262,55 @@ def test_workers_are_separate_processes_pinned_to_one_thread(client):
     assert all(v[1:] == ("1", "1", "1", "1") for v in env.values())
 
 
+def test_a_worker_writes_its_result_file_without_the_scheduler(client, tmp_path):
+    # a case writes result.nc inside a Dask worker: xarray must not take a distributed lock
+    # (through a client of the scheduler) for it, or a write while the scheduler shuts down
+    # (Ctrl-C of a sweep) fails a finished case with "ConnectionPool is closed"
+    def write_with_the_scheduler_gone(path):
+        import distributed
+
+        from hipwear.results import read_dataset, write_dataset
+
+        acquire = distributed.Lock.acquire
+
+        def gone(self, *args, **kwargs):
+            raise RuntimeError("ConnectionPool is closed")
+
+        distributed.Lock.acquire = gone
+        try:
+            write_dataset(xr.Dataset({"x": ("i", np.arange(3.0))}), path)
+        finally:
+            distributed.Lock.acquire = acquire
+        return read_dataset(path)["x"].values.tolist()
+
+    path = str(tmp_path / "r.nc")
+    assert client.submit(write_with_the_scheduler_gone, path, pure=False).result() == [0, 1, 2]
+
+
+def test_a_case_whose_worker_dies_is_recorded_and_kept(tmp_path, monkeypatch):
+    # a worker that dies with its case (killed for memory, say) fails the task with
+    # KilledWorker once the scheduler gives up (here at the first death): the driver writes
+    # the case's error.json, as run_case does for its own failures, so --keep-failed keeps it
+    import dask
+
+    import hipwear.sweep as sweep_module
+
+    def die(*args, **kwargs):
+        os._exit(3)
+
+    monkeypatch.setattr(sweep_module, "run_case", die)  # a closure: pickled by value
+    spec = sweep_spec_from_dict(_spec({"bearing.radial_clearance": [25e-6]}))
+    out = tmp_path / "sw"
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            sweep_client(workers=1) as cl:
+        res = run_sweep(spec, out, cl)
+    rec = res.records[0]
+    assert rec["status"] == "failed" and rec["error_type"] == "KilledWorker", rec
+    assert read_case_record(rec["case_dir"], rec["hash"])["error_type"] == "KilledWorker"
+    kept = run_sweep(spec, out, retry_failed=False)  # nothing to run: no cluster started
+    assert kept.records[0]["error_type"] == "KilledWorker" and kept.ran == 0
+
+
 def test_sweep_equals_serial_runs_and_failures_stay_per_case(client, tmp_path):
     spec = sweep_spec_from_dict(_spec({
         "bearing.radial_clearance": [25e-6, 30e-6, 1e-8],
@@ -281,6 +330,11 @@ def test_sweep_equals_serial_runs_and_failures_stay_per_case(client, tmp_path):
     ds = xr.open_dataset(tmp_path / "sw" / "sweep.nc", engine="h5netcdf").load()
     assert ds["total_volume"].dims == ("bearing.radial_clearance", "numerics.max_iterations")
     assert list(ds["bearing.radial_clearance"].values) == [25e-6, 30e-6, 1e-8]
+    # units as result.nc's: the schema's for the swept fields, per cycle for the rates
+    assert ds["bearing.radial_clearance"].attrs["units"] == "m"
+    assert ds["numerics.max_iterations"].attrs["units"] == "1"
+    assert ds["steady_rate"].attrs["units"] == ds["running_in_rate"].attrs["units"] == "m3/cycle"
+    assert ds["total_volume"].attrs["units"] == "m3" and ds.attrs["date_created"].endswith("Z")
     assert ds["status"].sel({"bearing.radial_clearance": 30e-6,
                              "numerics.max_iterations": 1}).item() == "failed"
     assert np.isnan(ds["total_volume"].values[:, 1]).all()
@@ -326,7 +380,12 @@ def test_interrupted_sweep_resumes_without_recomputing(client, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_sweep(spec, out, client, progress=interrupt)
     # the summary written on the way out marks what did not finish
-    assert "pending" in [r["status"] for r in _csv_rows(out / "summary.csv")]
+    rows = _csv_rows(out / "summary.csv")
+    assert "pending" in [r["status"] for r in rows]
+    # a pending case says whether it had begun (its checkpoint kept) or never ran
+    assert {r["error"] for r in rows if r["status"] == "pending"} <= {
+        "not run (the sweep was interrupted)",
+        "interrupted while it ran (its checkpoint is kept: the next run continues it)"}
     cases = spec.cases()
     finished, stamps = set(), {}
     for c in cases:
@@ -401,7 +460,11 @@ def test_optimization_stores_reloads_and_continues_its_study(client, tmp_path):
     # the stored ones as they were
     stale = study.ask()
     stale_params = spec.suggest(stale)
-    res2 = run_optimization(spec, out, client, trials=4)
+    seen = []
+    res2 = run_optimization(spec, out, client, trials=4,
+                            progress=lambda p: seen.append((p.finished, p.complete)))
+    # the first progress counts the three trials of the first run, before any runs now
+    assert seen[0] == (3, 3) and seen[-1] == (4, 4)
     study = optuna.load_study(study_name="t", storage=res2.storage)
     assert len(study.trials) == 4 and res2.new_trials == 1
     assert {t.number: t.value for t in study.trials if t.number < 3} == values
@@ -412,8 +475,19 @@ def test_optimization_stores_reloads_and_continues_its_study(client, tmp_path):
     # a study made for another objective is not silently mixed in
     other = optimize_spec_from_dict({**data, "optimize": {**data["optimize"],
                                                           "objective": "steady_rate"}})
-    with pytest.raises(ConfigError, match="another objective"):
+    with pytest.raises(ConfigError, match=r"another objective \('total_volume', now "
+                                          r"'steady_rate'\);"):
         run_optimization(other, out, client)
+    flipped = optimize_spec_from_dict({**data, "optimize": {**data["optimize"],
+                                                            "direction": "maximize"}})
+    with pytest.raises(ConfigError, match=r"another direction \('minimize', now 'maximize'\)"):
+        run_optimization(flipped, out, client)
+    # another study into the same directory would overwrite this one's outputs: refused,
+    # before anything is written
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    with pytest.raises(ConfigError, match="holds the outputs of study 't'"):
+        run_optimization(spec, out, client, study_name="other")
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
 
 
 def test_cli_sweep_on_a_running_scheduler(client, tmp_path):
@@ -426,7 +500,7 @@ def test_cli_sweep_on_a_running_scheduler(client, tmp_path):
     res = CliRunner().invoke(app, ["sweep", str(spec), "-o", str(tmp_path / "o"),
                                    "--scheduler", client.scheduler.address])
     assert res.exit_code == 0, res.output
-    assert "2 ok (0 reused, 2 run), 0 failed, 0 invalid" in res.output
+    assert "2 ok, 0 failed, 0 invalid (2 run now, 0 read back)" in res.output
     # no terminal: plain lines with the elapsed time and the ETA
     lines = [ln for ln in res.output.splitlines() if ln.startswith("cases ")]
     assert lines[-1].startswith("cases 2/2 finished 2 ok")
@@ -452,3 +526,41 @@ def test_param_importances_handles_small_and_flat_studies():
     imp, _ = param_importances(study)
     # importances are normalised: they sum to 1 (to rounding)
     assert set(imp) == {"x", "y"} and abs(sum(imp.values()) - 1.0) < 1e-9
+
+
+def test_the_optimisation_history_shows_rates_per_million_cycles(monkeypatch):
+    # a rate objective is m3 per cycle (METRICS): drawn in mm³/Mc, as Fig. 4 draws rates
+    import optuna
+
+    import hipwear.optimize as optimize
+
+    figs = []
+    monkeypatch.setattr(optimize, "_save", lambda fig, path: figs.append(fig) or path)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(study_name="rates")
+    for v in (4e-17, 3e-17, 5e-17):
+        study.add_trial(optuna.trial.create_trial(value=v, params={}, distributions={}))
+    optimize.plot_history(study, "steady_rate", "h.png")
+    ax = figs[-1].axes[0]
+    assert ax.get_ylabel() == "steady_rate (mm³/Mc)"
+    np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), [0.04, 0.03, 0.05], rtol=1e-12)
+    optimize.plot_history(study, "total_volume", "h.png")
+    assert figs[-1].axes[0].get_ylabel() == "total_volume (mm³)"
+    optimize._mpl().close("all")
+
+
+def test_an_unreachable_scheduler_is_a_clean_error_before_any_file(tmp_path):
+    # a closed port: ConnectionError after the 10 s connect timeout at most, and neither the
+    # sweep nor the optimisation has written a case directory, scenario or database
+    from hipwear.optimize import optimize_spec_from_dict, run_optimization
+
+    spec = sweep_spec_from_dict(_spec({"bearing.radial_clearance": [25e-6]}))
+    with pytest.raises(ConnectionError, match="cannot connect to the Dask scheduler"):
+        run_sweep(spec, tmp_path / "sw", scheduler="tcp://127.0.0.1:9")
+    opt = optimize_spec_from_dict({"optimize": {"preset": "quick", "trials": 1},
+                                   "base": dict(TINY),
+                                   "parameters": {"wear.roughness": {"low": 3e-8,
+                                                                     "high": 5e-8}}})
+    with pytest.raises(ConnectionError, match="cannot connect to the Dask scheduler"):
+        run_optimization(opt, tmp_path / "op", scheduler="tcp://127.0.0.1:9")
+    assert not (tmp_path / "sw").exists() and not (tmp_path / "op").exists()

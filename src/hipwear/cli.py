@@ -435,6 +435,26 @@ def study(
                f"steady-state rate; report: {path}")
 
 
+BAR_WIDTH = 12
+
+
+def _fit_counts(prog, label: str, total: int, counts: str) -> str:
+    """``counts`` cut (with "…") to the width a live bar's other columns leave on the
+    terminal; whole where the progress prints plain lines (a log file)."""
+    if prog.plain:
+        return counts
+    # label, bar, "k/N finished", "elapsed h:mm:ss", "ETA h:mm:ss" and the spaces between
+    other = len(label) + BAR_WIDTH + 2 * len(str(total)) + 10 + 15 + 11 + 6
+    room = max(prog.console.width - other - 1, 8)
+    return counts if len(counts) <= room else counts[:room - 1] + "…"
+
+
+def _counts(*pairs) -> str:
+    """"2 ok, 1 running" from (count, what) pairs; zero counts left out (the first kept)."""
+    kept = [f"{n} {what}" for i, (n, what) in enumerate(pairs) if n or i == 0]
+    return ", ".join(kept)
+
+
 def _sweep_progress(total: int, label: str):
     # the ETA is rich's: the speed over the last SPEED_WINDOW seconds of finished cases or
     # trials, the first sample of the window being only its reference point, so the cases
@@ -443,7 +463,10 @@ def _sweep_progress(total: int, label: str):
 
     from .progress import LoggedProgress
 
-    prog = LoggedProgress(TextColumn(f"[bold]{label}"), BarColumn(),
+    # a short bar, counts without zeros and cut to what the terminal leaves them
+    # (:func:`_fit_counts`): on an 80-column terminal a line too wide made rich drop the bar
+    # and the times
+    prog = LoggedProgress(TextColumn(f"[bold]{label}"), BarColumn(bar_width=BAR_WIDTH),
                           TextColumn("{task.completed}/{task.total} finished"),
                           TextColumn("{task.fields[counts]}"), TextColumn("elapsed"),
                           TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
@@ -467,8 +490,9 @@ def sweep(
                                       help="Run cases that failed before again, or keep "
                                       "their error."),
     figures: bool | None = typer.Option(None, "--figures/--no-figures",
-                                        help="Per-case figures (default: the spec's "
-                                        "sweep.figures)."),
+                                        help="Per-case figures of the cases run now "
+                                        "(default: the spec's sweep.figures); finished "
+                                        "cases are read back, not drawn again."),
     dry_run: bool = typer.Option(False, "--dry-run",
                                  help="Validate the spec and list the cases; run nothing."),
 ) -> None:
@@ -504,9 +528,9 @@ def sweep(
     prog, task = _sweep_progress(len(cases), "cases")
 
     def show(p) -> None:
-        prog.update(task, completed=p.finished,
-                    counts=f"{p.done} ok ({p.reused} reused), {p.running} running, "
-                           f"{p.failed} failed, {p.invalid} invalid")
+        prog.update(task, completed=p.finished, counts=_fit_counts(prog, "cases", p.total, _counts(
+            (p.done, "ok" + (f" ({p.reused} reused)" if p.reused else "")),
+            (p.running, "running"), (p.failed, "failed"), (p.invalid, "invalid"))))
 
     try:
         with prog:
@@ -522,8 +546,10 @@ def sweep(
             typer.echo(f"  case {c.index} ({r['hash'][:12]}) failed: {r['error_type']}: "
                        f"{r['error'].splitlines()[0] if r['error'] else ''}", err=True)
     n_ok, n_fail, n_inv = res.count("ok"), res.count("failed"), res.count("invalid")
-    typer.echo(f"{n_ok} ok ({res.reused} reused, {res.ran} run), {n_fail} failed, "
-               f"{n_inv} invalid; wrote {res.files['dataset']} and {res.files['summary']}")
+    # "read back": finished before, ok or (with --keep-failed) failed
+    typer.echo(f"{n_ok} ok, {n_fail} failed, {n_inv} invalid ({res.ran} run now, "
+               f"{res.reused} read back); wrote {res.files['dataset']} and "
+               f"{res.files['summary']}")
     if n_fail or n_inv:
         raise typer.Exit(1)
 
@@ -556,7 +582,9 @@ def optimize(
     for the least wear with Optuna, trials evaluated on Dask. A stopped study resumes.
 
     Writes best_scenario.toml, best.json, trials.csv, importances.json, fig_history.png and
-    fig_importances.png."""
+    fig_importances.png. Exit status 1 when no trial has completed; failed trials (a design
+    the solver cannot run is a finding of the search) are counted on stderr and listed in
+    trials.csv."""
     import optuna
 
     from .config import ConfigError
@@ -572,9 +600,10 @@ def optimize(
     prog, task = _sweep_progress(target, "trials")
 
     def show(p) -> None:
-        best = "" if p.best_value is None else f", best {p.best_value:.6g}"
-        prog.update(task, completed=min(p.finished, target),
-                    counts=f"{p.complete} complete, {p.running} running, {p.failed} failed{best}")
+        best = "" if p.best_value is None else f", best {p.best_value:.4g}"
+        prog.update(task, completed=min(p.finished, target), counts=_fit_counts(
+            prog, "trials", target, _counts((p.complete, "complete"), (p.running, "running"),
+                                            (p.failed, "failed")) + best))
 
     try:
         with prog:
@@ -615,9 +644,7 @@ def optimize(
         typer.echo(f"importances: {imp}")
     else:
         typer.echo(f"importances: none ({res.importance_note})")
-    typer.echo(f"wrote {res.files['best_scenario']}, {res.files['best']}, "
-               f"{res.files['trials']}, {res.files['fig_history']}, "
-               f"{res.files['fig_importances']}")
+    typer.echo("wrote " + ", ".join(str(p) for p in res.files.values()))
 
 
 @app.command()

@@ -794,6 +794,25 @@ def _union_members(ann: Any) -> dict[str, type[BaseModel]] | None:
     return members
 
 
+def field_unit(key: str) -> str | None:
+    """The unit of the scenario field at the dotted ``key`` as the schema states it ("m",
+    "deg", ...; "" where it states none, e.g. a count or a ratio), or None where ``key``
+    names no field. A key inside the cup shape is looked up in every shape kind."""
+    ann: Any = Scenario
+    info = None
+    for part in key.split("."):
+        ann = _strip(ann)
+        members = _union_members(ann)
+        if members is not None:
+            ann = next((m for m in members.values() if part in m.model_fields), None)
+        if ann is None or not _is_model(ann) or part not in ann.model_fields:
+            return None
+        info = ann.model_fields[part]
+        ann = info.annotation
+    extra = info.json_schema_extra if info is not None else None
+    return str(extra.get("unit", "")) if isinstance(extra, dict) else ""
+
+
 def _walk(loc: tuple) -> tuple[str, Any, Any]:
     """Dotted path of a pydantic ``loc``, the field's FieldInfo and its owner (or None)."""
     path = ""

@@ -13,6 +13,7 @@ An optimisation specification is a TOML file::
     in_flight = 2                 # trials evaluated at once on the cluster
     sampler = "tpe"               # "tpe" or "random"
     seed = 0
+    figures = false               # per-trial figures in its case directory (Figs. 3-7)
 
     [base]                        # overrides of the base scenario (dotted keys allowed)
     "numerics.n_theta" = 32
@@ -562,6 +563,32 @@ def _tell_attrs(rec: dict, objective: str) -> dict[str, Any]:
     return attrs
 
 
+def _signature_change(stored: str, sig: str) -> str:
+    """What differs between two :meth:`OptimizeSpec.signature` s, in words ("objective
+    ('total_volume', now 'steady_rate')", "base scenario", "search space")."""
+    try:
+        old, new = json.loads(stored), json.loads(sig)
+    except ValueError:
+        return "objective, direction, base scenario or search space"
+    words = []
+    for key, what in (("objective", "objective"), ("direction", "direction")):
+        if old.get(key) != new.get(key):
+            words.append(f"{what} ({old.get(key)!r}, now {new.get(key)!r})")
+    if old.get("base") != new.get("base"):
+        words.append("base scenario")
+    if old.get("space") != new.get("space"):
+        words.append("search space")
+    return " and ".join(words) or "objective, direction, base scenario or search space"
+
+
+def _outputs_study(out: Path) -> str | None:
+    """The study whose outputs (``best.json``) are in ``out``, or None."""
+    try:
+        return json.loads((out / "best.json").read_text()).get("study")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def run_optimization(spec: OptimizeSpec, out: str | Path, client=None, *,
                      storage: str | None = None, study_name: str | None = None,
                      trials: int | None = None, in_flight: int | None = None,
@@ -571,16 +598,38 @@ def run_optimization(spec: OptimizeSpec, out: str | Path, client=None, *,
     """Run (or resume) the study of ``spec`` to ``trials`` trials in total, evaluating
     ``in_flight`` trials at once on Dask; write the best design, history, importances and
     figures to ``out``. A study stored with another objective, base scenario or space is an
-    error (:class:`ConfigError`). ``progress`` is called after every told trial; an exception
-    it raises stops the run (pending tasks are cancelled; their trials stay RUNNING and are
-    evaluated again on the next run)."""
+    error (:class:`ConfigError`), as is an ``out`` that holds another study's outputs.
+    ``progress`` is called once with the trials of earlier runs and after every told trial;
+    an exception it raises stops the run (pending tasks are cancelled; their trials stay
+    RUNNING and are evaluated again on the next run). A ``scheduler`` that cannot be reached
+    raises :class:`ConnectionError` before anything is written."""
+    kw = dict(storage=storage, study_name=study_name, trials=trials, in_flight=in_flight,
+              workers=workers, progress=progress)
+    if client is None and scheduler:
+        with sweep_client(scheduler, workers) as cl:  # registers the worker plugin
+            return _run_optimization(spec, out, cl, registered=True, **kw)
+    return _run_optimization(spec, out, client, registered=False, **kw)
+
+
+def _run_optimization(spec: OptimizeSpec, out: str | Path, client, *, registered: bool,
+                      storage: str | None, study_name: str | None, trials: int | None,
+                      in_flight: int | None, workers: int,
+                      progress: Callable[[OptimizeProgress], None] | None) -> OptimizeResult:
+    """:func:`run_optimization` with ``client`` (None: a LocalCluster of ``workers`` when
+    there is anything to run; ``registered``: its worker plugin is registered)."""
     import optuna
     from optuna.trial import TrialState
 
     out = Path(out).resolve()
+    name = study_name or spec.name
+    other = _outputs_study(out)
+    if other is not None and other != name:
+        # best.json, trials.csv, the figures: one study's outputs per directory
+        raise ConfigError(f"{out} holds the outputs of study {other!r}; write study {name!r} "
+                          "to another output directory (-o; both may keep their studies in one "
+                          "database with --storage)")
     (out / "cases").mkdir(parents=True, exist_ok=True)
     storage = storage or default_storage(out)
-    name = study_name or spec.name
     target = int(trials if trials is not None else spec.trials)
     flight = int(in_flight if in_flight is not None else spec.in_flight)
     if target < 1:
@@ -602,8 +651,9 @@ def run_optimization(spec: OptimizeSpec, out: str | Path, client=None, *,
         study.set_user_attr("base_scenario", dump_scenario(spec.base))
     elif stored != sig:
         raise ConfigError(
-            f"study {name!r} in {storage} was made with another objective, base scenario or "
-            "search space; choose another output directory, --study-name or --storage")
+            f"study {name!r} in {storage} was made with another {_signature_change(stored, sig)}"
+            "; run it in another output directory (-o), or under another --study-name "
+            "with its own -o")
     if study.direction.name.lower() != spec.direction:
         raise ConfigError(f"study {name!r} in {storage} has direction "
                           f"{study.direction.name.lower()!r}, the spec {spec.direction!r}")
@@ -619,6 +669,8 @@ def run_optimization(spec: OptimizeSpec, out: str | Path, client=None, *,
     prog.failed = prog.finished - prog.complete
     with contextlib.suppress(ValueError):
         prog.best_value = float(study.best_value)
+    if progress is not None:  # the trials of earlier runs, before any runs now
+        progress(prog)
     stale = list(study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)))
     new_told = 0
     pending: dict[Any, tuple[Any, dict]] = {}
@@ -646,17 +698,16 @@ def run_optimization(spec: OptimizeSpec, out: str | Path, client=None, *,
         if progress is not None:
             progress(prog)
 
-    owns = client is None
     if not stale and prog.finished >= target:
         ctx = contextlib.nullcontext(None)  # nothing to run: no cluster
-    elif owns:
-        ctx = sweep_client(scheduler, workers)
+    elif client is None:
+        ctx = sweep_client(None, workers)
     else:
         ctx = contextlib.nullcontext(client)
     with ctx as cl:
         from distributed import wait
 
-        if cl is not None and not owns:
+        if cl is not None and cl is client and not registered:
             _register(cl)
 
         def submit(trial, params: dict) -> None:
@@ -810,7 +861,8 @@ def plot_history(study, objective: str, path: str | Path) -> Path:
 
     plt = _mpl()
     units = METRICS.get(objective, ("", ""))[0]
-    scale, label = (1e9, "mm³") if units == "m3" else (1e6, "µm") if units == "m" else (1, units)
+    display = {"m3": (1e9, "mm³"), "m3/cycle": (1e15, "mm³/Mc"), "m": (1e6, "µm")}
+    scale, label = display.get(units, (1, units))
     trials = study.get_trials(deepcopy=False)
     comp = [t for t in trials if t.state == TrialState.COMPLETE]
     fig, ax = plt.subplots(figsize=(7.0, 4.0), constrained_layout=True)

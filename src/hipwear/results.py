@@ -168,8 +168,17 @@ def write_stamp(path: str | Path, scenario_hash: str) -> None:
 
 
 def write_dataset(ds: xr.Dataset, path: str | Path) -> Path:
-    """Write ``ds`` to NetCDF4 (h5netcdf) atomically."""
-    return atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="h5netcdf"))
+    """Write ``ds`` to NetCDF4 (h5netcdf) atomically.
+
+    With Dask's synchronous scheduler: inside a Dask worker (a sweep case) xarray would
+    otherwise take a distributed lock for the file, through a client of the scheduler, and a
+    write while the scheduler shuts down (Ctrl-C of the sweep) failed with "ConnectionPool is
+    closed" after the case had finished (session 45). The datasets are in memory; the lock
+    of one process is enough."""
+    import dask
+
+    with dask.config.set(scheduler="synchronous"):
+        return atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="h5netcdf"))
 
 
 def read_dataset(path: str | Path) -> xr.Dataset:

@@ -58,6 +58,7 @@ import functools
 import io
 import itertools
 import json
+import logging
 import math
 import numbers
 import os
@@ -122,8 +123,9 @@ METRICS: dict[str, tuple[str, str]] = {
     "total_volume": ("m3", "cup + head wear volume at the end of the run"),
     "cup_volume": ("m3", "cup wear volume at the end of the run"),
     "head_volume": ("m3", "head wear volume at the end of the run"),
-    "running_in_rate": ("m3", "total wear per cycle during the first update"),
-    "steady_rate": ("m3", "mean total wear per cycle over the last quarter of the updates"),
+    "running_in_rate": ("m3/cycle", "total wear per cycle during the first update"),
+    "steady_rate": ("m3/cycle", "mean total wear per cycle over the last quarter of the "
+                    "updates"),
     "transition_cycles": ("1", "cycles after which every rate stays within 15 % of steady"),
     "cup_max_depth": ("m", "maximum linear wear of the cup"),
     "head_max_depth": ("m", "maximum linear wear of the head"),
@@ -675,7 +677,7 @@ def _register(client) -> None:
 
 @contextlib.contextmanager
 def sweep_client(scheduler: str | None = None, workers: int = 2,
-                 dashboard_address: str | None = ":0", timeout: float = 30.0):
+                 dashboard_address: str | None = ":0", timeout: float = 10.0):
     """A Dask client for sweeps: connected to ``scheduler`` (an address such as
     ``tcp://host:8786``), or to a ``LocalCluster`` of ``workers`` processes with one thread
     each and :data:`WORKER_ENV` set, closed on exit. Raises :class:`ConnectionError` when the
@@ -696,8 +698,11 @@ def sweep_client(scheduler: str | None = None, workers: int = 2,
         return
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers = {workers!r}: must be an integer >= 1")
+    # silence_logs: the workers' warnings, e.g. the tasks cancelled by a Ctrl-C of the
+    # sweep, are not the user's concern (errors still show)
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      env=dict(WORKER_ENV), dashboard_address=dashboard_address) as cluster, \
+                      env=dict(WORKER_ENV), dashboard_address=dashboard_address,
+                      silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
         _register(client)
         yield client
@@ -753,9 +758,11 @@ def _invalid_record(case: Case) -> dict:
 
 
 def _pending_record(case: Case, d: Path) -> dict:
+    started = (d / "checkpoint.npz").exists()
+    why = ("interrupted while it ran (its checkpoint is kept: the next run continues it)"
+           if started else "not run (the sweep was interrupted)")
     return {"status": "pending", "hash": case.hash or "", "case_dir": str(d), "error_type": "",
-            "error": "not run (the sweep was interrupted)", "metrics": {}, "seconds": 0.0,
-            "reused": False}
+            "error": why, "metrics": {}, "seconds": 0.0, "reused": False}
 
 
 def _lost_record(h: str, d: Path, exc: BaseException) -> dict:
@@ -777,7 +784,6 @@ def run_sweep(spec: SweepSpec, out: str | Path, client=None, *, workers: int = 2
     the sweep: pending tasks are cancelled and the summary so far is written).
     """
     out = Path(out).resolve()
-    (out / "cases").mkdir(parents=True, exist_ok=True)
     figs = spec.figures if figures is None else bool(figures)
     cases = spec.cases()
     by_hash: dict[str, list[Case]] = {}
@@ -806,7 +812,10 @@ def run_sweep(spec: SweepSpec, out: str | Path, client=None, *, workers: int = 2
             todo[h] = cs[0].scenario
 
     base_h = scenario_hash(spec.base)
-    (out / "base_scenario.toml").write_text(dump_scenario(spec.base), encoding="utf-8")
+
+    def prepare() -> None:  # only once a cluster is there (or nothing needs one)
+        (out / "cases").mkdir(parents=True, exist_ok=True)
+        (out / "base_scenario.toml").write_text(dump_scenario(spec.base), encoding="utf-8")
 
     def finish() -> SweepResult:
         recs = [records.get(c.index) or _pending_record(c, case_directory(out, c.hash))
@@ -814,13 +823,15 @@ def run_sweep(spec: SweepSpec, out: str | Path, client=None, *, workers: int = 2
         return _write_outputs(spec, cases, recs, out, base_h)
 
     if not todo:
+        prepare()
         if progress is not None:
             progress(prog)
         return finish()
 
     owns = client is None
     ctx = sweep_client(scheduler, workers) if owns else contextlib.nullcontext(client)
-    with ctx as cl:
+    with ctx as cl:  # a scheduler that cannot be reached raises here, before any file
+        prepare()
         if not owns:
             _register(cl)
         nthreads = max(1, sum(cl.nthreads().values()))
@@ -843,6 +854,13 @@ def run_sweep(spec: SweepSpec, out: str | Path, client=None, *, workers: int = 2
                     rec = fut.result()
                 except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker
                     rec = _lost_record(h, case_directory(out, h), exc)
+                    # the worker died with the case: its error is recorded here, as
+                    # run_case records its own, so that --keep-failed keeps it too
+                    d = case_directory(out, h)
+                    with contextlib.suppress(OSError):
+                        if not (d / "metrics.json").exists():
+                            d.mkdir(parents=True, exist_ok=True)
+                            _write_json(d / "error.json", rec)
                 fut.release()
                 assign(h, rec)
                 prog.pending -= 1
@@ -961,9 +979,16 @@ def sweep_dataset(spec: SweepSpec, cases: Sequence[Case], records: Sequence[dict
                                    "not finish"})
     data["hash"] = (dims, hashes, {"long_name": "scenario hash (SHA-256) of the case"})
     data["case_index"] = (dims, index, {"long_name": "row of summary.csv"})
+    from .config import field_unit
+    from .results import _utc_now
+
     for k in keys:
         if k in coords:
-            coords[k] = (*coords[k], {"long_name": f"swept scenario parameter {k}"})
+            attrs = {"long_name": f"swept scenario parameter {k}"}
+            unit = field_unit(k)
+            if unit is not None and np.asarray(coords[k][1]).dtype.kind in "iuf":
+                attrs["units"] = unit or "1"  # the schema's unit; "1": a count or ratio
+            coords[k] = (*coords[k], attrs)
     return xr.Dataset(data, coords=coords, attrs={
         "title": f"hipwear sweep {spec.name}",
         "hipwear_version": __version__,
@@ -974,6 +999,7 @@ def sweep_dataset(spec: SweepSpec, cases: Sequence[Case], records: Sequence[dict
         "base_scenario": dump_scenario(spec.base),
         "base_scenario_hash": scenario_hash(spec.base),
         "rates": "wear rates are in m3 per cycle",
+        "date_created": _utc_now(),
         "n_ok": int(sum(r["status"] == "ok" for r in records)),
         "n_failed": int(sum(r["status"] == "failed" for r in records)),
         "n_invalid": int(sum(r["status"] == "invalid" for r in records)),
