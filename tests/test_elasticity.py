@@ -411,7 +411,7 @@ def test_operator_on_cup_grid_cached_and_read_only():
 
 def test_time_work_unit_positive():
     t = el.time_work_unit(16, repeats=3, warmup=1)
-    assert 0 < t < 1.0
+    assert 0 < t and np.isfinite(t)  # a time, not a speed check (benchmarks measure those)
 
 
 def test_work_unit_timer_times_as_often_as_asked_and_checks_its_count():

@@ -50,6 +50,8 @@ def test_cross_hip_range_matches_design():
     """DESIGN §3.3: at hip shear rates 5e4–2e6 1/s, η ≈ 1–2.5 mPa·s."""
     eta = PAPER_CROSS.viscosity(np.geomspace(5e4, 2e6, 50))
     assert np.all(np.diff(eta) < 0)  # shear thinning
+    # regression values of the two ends (the 50-digit decimal test derives the Cross law
+    # independently at such points)
     assert eta[0] == pytest.approx(2.4568e-3, rel=1e-4)
     assert eta[-1] == pytest.approx(1.0054e-3, rel=1e-4)
     assert np.all((eta >= 1.0e-3) & (eta <= 2.5e-3))

@@ -108,8 +108,11 @@ def hertz_flat() -> list[Row]:
     order = math.log(errs[0] / errs[2], 4.0)
     rows.append(Row.check(case, "error ratio 16/8 cells per radius", errs[1] / errs[0], 0.5))
     rows.append(Row.check(case, "error ratio 32/16 cells per radius", errs[2] / errs[1], 0.5))
+    # Hertz's pressure has a square-root edge: the max-norm error of the cell-wise constant
+    # pressure converges at order 1.5; ± 0.15 (10 %) covers the two ratios' own orders
+    # (1.46 and 1.61, the edge cutting the cells differently at each size)
     rows.append(Row.compare(case, "observed order of convergence (expected ~1.5)", 1.5, order,
-                            0.35))
+                            0.1))
     return rows
 
 
@@ -184,7 +187,9 @@ def layered_kernel() -> list[Row]:
 
     ref_d = deflection(1.6)
     centre = float(ref_d[n // 2, n // 2])
-    prev = math.inf
+    # the 50 mm far field already changes the deflection by less than 0.1 % (3.6e-4 measured),
+    # and every longer one by less than the one before
+    prev = 1e-3
     for ff in (0.05, 0.1, 0.2, 0.4):
         e = float(np.max(np.abs(deflection(ff) - ref_d)) / centre)
         rows.append(Row.check(case, f"far field {ff*1e3:g} mm vs 1.6 m: max rel. change "

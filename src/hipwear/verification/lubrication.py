@@ -205,6 +205,34 @@ def steady_ball_on_plane(n: int, load: float, surface_speed: float, viscosity: f
     return sol, g, a
 
 
+def dry_ball_on_plane(n: int = 64, load: float = 3000.0, r_x: float = 0.018 * 0.018025 / 25e-6,
+                      half_width: float = 2.0, big_radius: float = 1.0):
+    """The dry contact of the step solver (``solve_cold(..., dry=True)``) on a ball on a plane
+    (a patch of a 1 m sphere, a/R ≈ 0.006, the rigid gap s²/(2R_x), the paper's CoCrMo
+    half-spaces), where Hertz is exact: Returns (contact radius of the loaded cells' area,
+    p_max, Hertz a, Hertz p₀). Measured: p_max −0.14 / −0.08 / −0.03 / −0.017 % from p₀ at
+    48² / 64² / 96² / 128² (12–32 cells per radius, order ≈ 2); the radius +1.7 / +0.5 /
+    +0.5 / +0.5 %, the loaded cells' edge a fraction of a cell out (session 45)."""
+    from ..elasticity import HalfSpaceModel
+    from ..grid import patch_grid
+    from ..lubrication.ehl import StepInput
+
+    model = HalfSpaceModel.from_materials(*CoCrMo, *CoCrMo)
+    e_mod = model.composite_modulus
+    a_h, p0_h = hertz_contact(load, r_x, e_mod)
+    w = half_width * a_h / big_radius
+    g = patch_grid(n, n, big_radius, (np.pi / 2 - w, np.pi / 2 + w),
+                   (np.pi / 2 - w, np.pi / 2 + w))
+    solver = _newtonian_solver(g, model, 1e-3, 1e-9)
+    th, ph = g.mesh()
+    s2 = big_radius**2 * ((th - np.pi / 2) ** 2 + (ph - np.pi / 2) ** 2)
+    inp = StepInput(load=np.array([0.0, load, 0.0]), omega=np.zeros(3),
+                    h_static=1e-6 + s2 / (2.0 * r_x))
+    sol = solver.solve_cold(inp, e_mod, big_radius**2 / r_x, dry=True)
+    a_num = float(np.sqrt(np.sum(solver.geom.area[sol.p > 0]) / np.pi))
+    return a_num, float(sol.p_max), a_h, p0_h
+
+
 def hertz_contact(load: float, r_x: float, modulus: float) -> tuple[float, float]:
     """Hertz point contact with equivalent radius R_x and E′ = 2E*: (a, p₀) (DESIGN §5.5)."""
     a = (3.0 * load * r_x / (2.0 * modulus)) ** (1.0 / 3.0)
@@ -225,7 +253,13 @@ def case_dry_contact() -> list[Row]:
     # 39.09 MPa); the bounds leave room for that modelling difference, not for the numerics
     rows.append(Row.compare("dry contact", "contact radius vs Hertz (m)", a_h, a_num, 0.05))
     rows.append(Row.compare("dry contact", "peak pressure vs Hertz (Pa)", p0_h, dry.p_max, 0.12))
-    rows.append(Row.check("dry contact", "load residual", dry.load_residual, 1e-4))
+    # where Hertz is exact (a ball on a plane, a/R ≈ 0.006) the same dry solver meets it to
+    # the discretisation: p₀ to order 2 (0.08 % at 64²), the radius to the loaded cells' edge
+    a_bp, p_bp, a_ref, p_ref = dry_ball_on_plane(64)
+    rows.append(Row.compare("dry contact", "ball on plane 64²: peak pressure vs Hertz (Pa)",
+                            p_ref, p_bp, 5e-3))
+    rows.append(Row.compare("dry contact", "ball on plane 64²: contact radius vs Hertz (m)",
+                            a_ref, a_bp, 0.02))
     # EHL at a very low speed: the film vanishes and the pressure tends to the dry one
     _, _, slow, _, _ = _hip_step(n, w, 1e-3, 1e-3)
     rows.append(Row.compare("dry contact", "EHL p_max at 1e-3 rad/s vs dry p_max (Pa)",
@@ -295,11 +329,12 @@ def hd_table(sizes=(64, 96, 128), cases=HD_CASES, bop_size: int = 128,
 
 def couette_scheme_table(sizes=(96, 128, 192), cases=HD_CASES[1::2],
                          schemes=(1, 2)) -> list[dict]:
-    """Steady hip films (h_min, h_c) with the first-order (default) and the second-order
-    Couette scheme on several grids: the two approach the mesh-converged film from opposite
-    sides (docs/verification.md). The default cases are the ones whose side lobes are
-    resolved (300 N and 1000 N). The scheme-1 films are :func:`hd_table`'s hip films, so a
-    caller that has that table may ask for ``schemes=(2,)`` only."""
+    """Steady hip films (h_min, h_c) with the first-order and the second-order (the default
+    since session 13) Couette scheme on several grids: the two approach the mesh-converged
+    film from opposite sides (docs/verification.md). The default cases are the ones whose
+    side lobes are resolved (300 N and 1000 N). The default scheme's films are
+    :func:`hd_table`'s hip films (``scheme=None``), so a caller that has that table may ask
+    for ``schemes=(1,)`` only."""
     out = []
     for w, om, eta in cases:
         for scheme in schemes:
@@ -337,17 +372,22 @@ def case_hamrock_dowson() -> list[Row]:
             rows.append(Row.compare("steady EHL", f"h_c 192² vs its Richardson limit ({tag})",
                                     limit, films[2], 0.02))
         # the conformal joint against a ball on a plane of the same R_x: the geometry effect
+        # (a/R ≈ 0.1–0.2), 2.9 % / 0.6 % measured at 96² for 300 / 1000 N; the bound leaves
+        # room for that only. It compares the solver with itself: its own errors are for the
+        # dry ball-on-plane rows (Hertz) and the Hamrock–Dowson row below
         bop, _, _ = steady_ball_on_plane(96, w, om * r, eta, r_x)
         rows.append(Row.compare("steady EHL", f"h_c hip vs ball-on-plane ({tag})",
-                                bop.h_central, h96.h_central, 0.15))
+                                bop.h_central, h96.h_central, 0.05))
     # the solver on the ball on a plane inside the range the formula was fitted on (M ≈ 1.5)
     w, speed, eta = 300.0, 0.27, 10e-3
     r_x = 0.018 * 0.018025 / 25e-6
     e_mod = 2.0 / (2 * (1 - CoCrMo[1] ** 2) / CoCrMo[0])
     bop, _, _ = steady_ball_on_plane(96, w, speed, eta, r_x)
     hm, hc = hamrock_dowson_films(w, speed, eta, r_x, e_mod)
+    # Hamrock–Dowson's formula is a fit to their own numerical films (a few per cent), and
+    # the 96² film is ≈ 3 % from its mesh limit: 10 % (6.6 % measured)
     rows.append(Row.compare("steady EHL", "ball-on-plane h_c vs Hamrock-Dowson (M = 1.5)", hc,
-                            bop.h_central, 0.25))
+                            bop.h_central, 0.10))
     return rows
 
 
@@ -397,24 +437,28 @@ def _rerun_rows(model, cyc) -> list[Row]:
 
 @register("invariants of a ProSim cycle", label="ProSim cycle")
 def case_cycle_invariants() -> list[Row]:
+    """The load balance recomputed from the cycle's pressures (not the solver's own residual),
+    h ≥ h_b, and periodicity by a re-run. (p ≥ 0, finite fields and the cycle's own
+    periodicity test hold by construction, or the solver raises: not rows here.)"""
     model, cyc = prosim_cycle_invariants()
     hb = model.scenario.wear.boundary_film
+    # Eq. 18–19 from p, the exact cell areas and the cells' normals
+    geom = reynolds.face_geometry(model.grid)
+    area = model.grid.cell_areas()
+    load = model.samples.load
+    balance = max(float(np.linalg.norm(np.einsum("ij,cij->c", cyc.p[k] * area, geom.normals)
+                                       - load[k]) / np.linalg.norm(load[k]))
+                  for k in range(cyc.n_steps))
     rows = [
-        Row.check("ProSim cycle", "max load residual |∫pn dA − W|/|W| over the steps",
-                  float(cyc.load_residual.max()), model.scenario.numerics.load_tolerance),
-        Row.check("ProSim cycle", "max(−p)/p_max over the steps (p ≥ 0)",
-                  float(max(0.0, -cyc.p.min()) / cyc.p_max.max()), 0.0),
+        Row.check("ProSim cycle", "max |Σ p A n − W|/|W| over the steps, from p (Eq. 18–19)",
+                  balance, model.scenario.numerics.load_tolerance),
         # h ≥ h_b holds to the solver's tolerance: |Φ| ≤ tol·p_ref in the contact branch means
         # h − h_b ≥ −tol·p_ref·K₀₀ (K₀₀ the self-influence coefficient)
         Row.check("ProSim cycle", "max(h_b − h)/h_b over the steps (h ≥ h_b)",
                   float(max(0.0, (hb - cyc.h.min()) / hb)),
                   2.0 * model.scenario.numerics.pressure_tolerance * float(cyc.p_max.max())
                   * model.solver.k_self / hb),
-        Row.check("ProSim cycle", "periodicity defect max|h_end − h_start|/h_start (last cycle)",
-                  float(cyc.periodicity_change), model.scenario.numerics.periodicity_tolerance),
         *_rerun_rows(model, cyc),
-        Row.check("ProSim cycle", "non-finite values in p and h", float(
-            np.count_nonzero(~np.isfinite(cyc.p)) + np.count_nonzero(~np.isfinite(cyc.h))), 0.0),
     ]
     return rows
 
