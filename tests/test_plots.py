@@ -73,9 +73,13 @@ def test_the_study_writes_its_summary_figures_and_report_and_reads_them_back(stu
     assert {k: (out / k / "result.nc").stat().st_mtime_ns for k in summary["runs"]} == before
 
 
-def test_the_rate_axis_is_logarithmic_only_for_rates_far_apart():
+def test_the_rate_axis_is_logarithmic_only_for_runs_far_apart():
+    # two lubricated joints (medians 0.25 and 0.07) share a linear axis; the dry baseline
+    # beside a lubricated run (medians 1.55 and 0.075, 21×) needs a log one
     assert not plots._rate_axis_is_log([np.array([0.4, 0.1]), np.array([0.09, 0.05])])
-    assert plots._rate_axis_is_log([np.array([0.4, 0.05]), np.array([1.5, 1.6])])
+    assert plots._rate_axis_is_log([np.array([0.4, 0.1, 0.05, 0.05]), np.array([1.5, 1.6])])
+    # one run's own running in, however steep, keeps the paper's linear axis
+    assert not plots._rate_axis_is_log([np.array([0.43, 0.1, 0.05, 0.038])])
     # a zero rate (a run that wore nothing) keeps the linear axis from 0
     assert not plots._rate_axis_is_log([np.array([0.0, 1.0]), np.array([100.0])])
     assert not plots._rate_axis_is_log([])
@@ -99,17 +103,14 @@ def test_what_the_study_figures_show(study, drawn):
     _, out = study
     ds = _datasets(out)
     lub = [ds["spherical"], ds["preworn"]]
-    # Fig. 4: the dry baseline, ≈ 2× to 30× the lubricated rates here, puts the axis on a log
-    # scale with plain labels at 1, 2, 5; the lubricated runs alone stay linear from 0
-    rates = [d["total_rate"].values for d in ds.values()]
+    # Fig. 4: on this coarse mesh the dry baseline wears only ≈ 1.6× the lubricated runs,
+    # so all three share a linear axis from 0; runs 20× apart (below) get a log one with
+    # plain labels at 1, 2, 5
     plots.plot_wear_rate(list(ds.values()), list(ds), "f4.png")
-    ax = drawn[-1].axes[0]
-    assert ax.get_yscale() == ("log" if plots._rate_axis_is_log(rates) else "linear")
-    plots.plot_wear_rate(lub, ["spherical", "pre-worn"], "f4.png")
     assert drawn[-1].axes[0].get_yscale() == "linear" and drawn[-1].axes[0].get_ylim()[0] == 0
-    fake = [xr.Dataset({"total_rate": ("update", r), "cycles": ("update", [1e5, 2e5]),
-                        "update_cycles": ("update", [1e5, 1e5])})
-            for r in ([4e-16, 5e-17], [1.5e-15, 1.6e-15])]
+    fake = [xr.Dataset({"total_rate": ("update", r), "cycles": ("update", [1e5, 2e5, 3e5]),
+                        "update_cycles": ("update", [1e5, 1e5, 1e5])})
+            for r in ([4e-16, 5e-17, 5e-17], [1.5e-15, 1.6e-15, 1.6e-15])]
     plots.plot_wear_rate(fake, ["lubricated", "dry"], "f4.png")
     ax = drawn[-1].axes[0]
     assert ax.get_yscale() == "log"

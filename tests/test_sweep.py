@@ -488,6 +488,13 @@ def test_optimization_stores_reloads_and_continues_its_study(client, tmp_path):
     with pytest.raises(ConfigError, match="holds the outputs of study 't'"):
         run_optimization(spec, out, client, study_name="other")
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+    # study.json says whose directory it is even where no trial completed (no best.json)
+    (out / "best.json").unlink()
+    with pytest.raises(ConfigError, match="holds the outputs of study 't'"):
+        run_optimization(spec, out, client, study_name="other")
+    # a finished study only writes its outputs again: no scheduler needed (none reachable)
+    again = run_optimization(spec, out, scheduler="tcp://127.0.0.1:9", trials=4)
+    assert again.new_trials == 0 and (out / "best.json").exists()
 
 
 def test_cli_sweep_on_a_running_scheduler(client, tmp_path):
@@ -549,10 +556,13 @@ def test_the_optimisation_history_shows_rates_per_million_cycles(monkeypatch):
     optimize._mpl().close("all")
 
 
-def test_an_unreachable_scheduler_is_a_clean_error_before_any_file(tmp_path):
-    # a closed port: ConnectionError after the 10 s connect timeout at most, and neither the
-    # sweep nor the optimisation has written a case directory, scenario or database
+def test_an_unreachable_scheduler_is_a_clean_error_before_any_file(tmp_path, monkeypatch):
+    # a closed port: ConnectionError after the connect timeout (10 s; 1 s here), and neither
+    # the sweep nor the optimisation has written a case directory, scenario or database
+    import hipwear.sweep as sweep_module
     from hipwear.optimize import optimize_spec_from_dict, run_optimization
+
+    monkeypatch.setattr(sweep_module, "CONNECT_TIMEOUT", 1.0)
 
     spec = sweep_spec_from_dict(_spec({"bearing.radial_clearance": [25e-6]}))
     with pytest.raises(ConnectionError, match="cannot connect to the Dask scheduler"):

@@ -581,10 +581,10 @@ def optimize(
     """Search the design space of a spec (cup shape family and parameters, any scenario field)
     for the least wear with Optuna, trials evaluated on Dask. A stopped study resumes.
 
-    Writes best_scenario.toml, best.json, trials.csv, importances.json, fig_history.png and
-    fig_importances.png. Exit status 1 when no trial has completed; failed trials (a design
-    the solver cannot run is a finding of the search) are counted on stderr and listed in
-    trials.csv."""
+    Writes study.json (the directory's study), best_scenario.toml, best.json, trials.csv,
+    importances.json, fig_history.png and fig_importances.png. Exit status 1 when no trial
+    has completed; failed trials (a design the solver cannot run is a finding of the
+    search) are counted on stderr and listed in trials.csv."""
     import optuna
 
     from .config import ConfigError

@@ -582,11 +582,14 @@ def _signature_change(stored: str, sig: str) -> str:
 
 
 def _outputs_study(out: Path) -> str | None:
-    """The study whose outputs (``best.json``) are in ``out``, or None."""
-    try:
-        return json.loads((out / "best.json").read_text()).get("study")
-    except (OSError, ValueError, AttributeError):
-        return None
+    """The study whose outputs are in ``out`` (``study.json``, written before the first
+    trial; ``best.json`` of a directory made before session 45), or None."""
+    for name in ("study.json", "best.json"):
+        try:
+            return json.loads((out / name).read_text())["study"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return None
 
 
 def run_optimization(spec: OptimizeSpec, out: str | Path, client=None, *,
@@ -605,10 +608,32 @@ def run_optimization(spec: OptimizeSpec, out: str | Path, client=None, *,
     raises :class:`ConnectionError` before anything is written."""
     kw = dict(storage=storage, study_name=study_name, trials=trials, in_flight=in_flight,
               workers=workers, progress=progress)
-    if client is None and scheduler:
+    if client is None and scheduler and not _nothing_to_run(spec, out, storage, study_name,
+                                                            trials):
         with sweep_client(scheduler, workers) as cl:  # registers the worker plugin
             return _run_optimization(spec, out, cl, registered=True, **kw)
     return _run_optimization(spec, out, client, registered=False, **kw)
+
+
+def _nothing_to_run(spec: OptimizeSpec, out: str | Path, storage: str | None,
+                    study_name: str | None, trials: int | None) -> bool:
+    """Whether the stored study already has its trials and none left running (then no
+    scheduler is needed: the outputs are only written again). Read only: False where the
+    default SQLite file does not exist yet or the storage cannot be read."""
+    import optuna
+    from optuna.trial import TrialState
+
+    if storage is None and not (Path(out) / "optuna.db").exists():
+        return False
+    try:
+        study = optuna.load_study(study_name=study_name or spec.name,
+                                  storage=storage or default_storage(out))
+        states = [t.state for t in study.get_trials(deepcopy=False)]
+    except Exception:  # noqa: BLE001 - no such study, or a storage the run itself reports
+        return False
+    target = int(trials if trials is not None else spec.trials)
+    done = sum(s in (TrialState.COMPLETE, TrialState.FAIL, TrialState.PRUNED) for s in states)
+    return TrialState.RUNNING not in states and done >= target
 
 
 def _run_optimization(spec: OptimizeSpec, out: str | Path, client, *, registered: bool,
@@ -657,6 +682,12 @@ def _run_optimization(spec: OptimizeSpec, out: str | Path, client, *, registered
     if study.direction.name.lower() != spec.direction:
         raise ConfigError(f"study {name!r} in {storage} has direction "
                           f"{study.direction.name.lower()!r}, the spec {spec.direction!r}")
+
+    # the directory's study, before any output: another study is refused here (above)
+    # (the name only: a storage URL may hold a password)
+    from .results import atomic_write_text
+
+    atomic_write_text(out / "study.json", json.dumps({"study": name}, indent=1))
 
     def done_states():
         return study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.FAIL,

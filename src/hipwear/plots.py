@@ -215,8 +215,8 @@ def plot_wear_rate(datasets, labels, path: str | Path, title: str | None = None)
     ax.set_xlabel("cycles (million)")
     ax.set_ylabel("wear rate, cup + head (mm³/Mc)")
     if _rate_axis_is_log(rates):
-        # a run far above the others (the dry baseline, ~30× the lubricated steady rates)
-        # would press them flat on a linear axis: a log axis, its ticks in plain numbers
+        # a run far above the others (the dry baseline, ~20–50× the lubricated runs) would
+        # press them flat on a linear axis: a log axis, its ticks in plain numbers
         ax.set_yscale("log")
         _plain_log_ticks(ax.yaxis)
         values = np.concatenate([np.ravel(r) for r in rates])
@@ -232,11 +232,16 @@ def plot_wear_rate(datasets, labels, path: str | Path, title: str | None = None)
 
 
 def _rate_axis_is_log(rates, spread: float = 10.0) -> bool:
-    """Whether Fig. 4 needs a log axis: every rate positive and the largest over ``spread``
-    × the smallest (a linear axis from 0 shows a tenth of its height at best)."""
-    values = np.concatenate([np.ravel(r) for r in rates]) if rates else np.zeros(0)
-    values = values[np.isfinite(values)]
-    return bool(values.size and values.min() > 0 and values.max() > spread * values.min())
+    """Whether Fig. 4 needs a log axis: the runs' median rates more than ``spread`` apart
+    (one run would be a tenth of the axis's height at best on a linear axis from 0: the dry
+    baseline beside lubricated runs), every rate positive. One run's own running in (11× at
+    256²) keeps the paper's linear axis."""
+    runs = [np.ravel(r)[np.isfinite(np.ravel(r))] for r in rates]
+    runs = [r for r in runs if r.size]
+    if len(runs) < 2 or min(float(r.min()) for r in runs) <= 0:
+        return False
+    medians = [float(np.median(r)) for r in runs]
+    return max(medians) > spread * min(medians)
 
 
 def _plain_log_ticks(axis) -> None:

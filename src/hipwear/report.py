@@ -83,8 +83,8 @@ CAPTIONS = {
               "wear nearly the same volume, so the two curves overlap. A panel marked "
               "\u201cown scale\u201d wears far more than the others and has its own axis.",
     "Fig. 4": "Total (cup + head) wear rate of each update, in mm³ per million cycles (Mc), "
-              "drawn over the update's cycles. Where the rates are more than 10× apart (the "
-              "dry baseline beside the lubricated runs) the axis is logarithmic.",
+              "drawn over the update's cycles. Where the runs' median rates are more than 10× "
+              "apart (the dry baseline beside the lubricated runs) the axis is logarithmic.",
     "Fig. 5": "Linear wear of the cup (left, cup frame) and of the head (right, head frame: "
               "the cup frame at t = 0) after the last update, and the depth along the "
               "section at φ = 90° + inclination (dashed line; the mesh column nearest it) at "

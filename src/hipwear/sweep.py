@@ -663,6 +663,9 @@ class PinThreads(_WorkerPlugin):
             import threadpoolctl
 
             threadpoolctl.threadpool_limits(1)
+        # a Ctrl-C of the sweep cancels the running tasks, which this logger reports as
+        # warnings, one per task; the worker's other warnings (memory) still show
+        logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)
 
 
 def _register(client) -> None:
@@ -675,9 +678,14 @@ def _register(client) -> None:
         client.register_worker_plugin(plugin, name=PinThreads.name)
 
 
+#: Seconds to wait for a scheduler given by address (a TCP connect takes milliseconds; a
+#: scheduler that is down used to cost the 30 s of distributed's default)
+CONNECT_TIMEOUT = 10.0
+
+
 @contextlib.contextmanager
 def sweep_client(scheduler: str | None = None, workers: int = 2,
-                 dashboard_address: str | None = ":0", timeout: float = 10.0):
+                 dashboard_address: str | None = ":0", timeout: float | None = None):
     """A Dask client for sweeps: connected to ``scheduler`` (an address such as
     ``tcp://host:8786``), or to a ``LocalCluster`` of ``workers`` processes with one thread
     each and :data:`WORKER_ENV` set, closed on exit. Raises :class:`ConnectionError` when the
@@ -686,7 +694,7 @@ def sweep_client(scheduler: str | None = None, workers: int = 2,
 
     if scheduler:
         try:
-            client = Client(scheduler, timeout=timeout)
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT if timeout is None else timeout)
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConnectionError(f"cannot connect to the Dask scheduler at {scheduler!r}: "
                                   f"{exc}") from None
@@ -698,11 +706,8 @@ def sweep_client(scheduler: str | None = None, workers: int = 2,
         return
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers = {workers!r}: must be an integer >= 1")
-    # silence_logs: the workers' warnings, e.g. the tasks cancelled by a Ctrl-C of the
-    # sweep, are not the user's concern (errors still show)
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      env=dict(WORKER_ENV), dashboard_address=dashboard_address,
-                      silence_logs=logging.ERROR) as cluster, \
+                      env=dict(WORKER_ENV), dashboard_address=dashboard_address) as cluster, \
             Client(cluster) as client:
         _register(client)
         yield client

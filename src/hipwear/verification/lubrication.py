@@ -437,7 +437,8 @@ def _rerun_rows(model, cyc) -> list[Row]:
 
 @register("invariants of a ProSim cycle", label="ProSim cycle")
 def case_cycle_invariants() -> list[Row]:
-    """The load balance recomputed from the cycle's pressures (not the solver's own residual),
+    """The load balance recomputed from the cycle's final pressures and the grid's cell areas
+    and normals (not the solver's own residual),
     h ≥ h_b, and periodicity by a re-run. (p ≥ 0, finite fields and the cycle's own
     periodicity test hold by construction, or the solver raises: not rows here.)"""
     model, cyc = prosim_cycle_invariants()
