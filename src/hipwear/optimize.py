@@ -685,9 +685,7 @@ def _run_optimization(spec: OptimizeSpec, out: str | Path, client, *, registered
 
     # the directory's study, before any output: another study is refused here (above)
     # (the name only: a storage URL may hold a password)
-    from .results import atomic_write_text
-
-    atomic_write_text(out / "study.json", json.dumps({"study": name}, indent=1))
+    _write_json(out / "study.json", {"study": name})
 
     def done_states():
         return study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.FAIL,

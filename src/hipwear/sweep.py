@@ -463,9 +463,10 @@ def case_directory(out: str | Path, h: str) -> Path:
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:6]}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1, default=_json_default, allow_nan=True))
-    os.replace(tmp, path)
+    """``obj`` as JSON (numpy values as numbers), atomically (results.atomic_write_text)."""
+    from .results import atomic_write_text
+
+    atomic_write_text(path, json.dumps(obj, indent=1, default=_json_default, allow_nan=True))
 
 
 def _json_default(x: Any) -> Any:
@@ -1013,15 +1014,11 @@ def sweep_dataset(spec: SweepSpec, cases: Sequence[Case], records: Sequence[dict
 
 def _write_outputs(spec: SweepSpec, cases: list[Case], records: list[dict], out: Path,
                    base_h: str) -> SweepResult:
-    from .results import write_dataset
+    from .results import atomic_write_text, write_dataset
 
     ds = sweep_dataset(spec, cases, records)
     files = {"dataset": write_dataset(ds, out / "sweep.nc")}
-    p = out / "summary.csv"
-    tmp = p.with_name(".summary.csv.tmp")
-    tmp.write_text(summary_csv(cases, records))
-    os.replace(tmp, p)
-    files["summary"] = p
+    files["summary"] = atomic_write_text(out / "summary.csv", summary_csv(cases, records))
     info = {
         "name": spec.name, "mode": spec.mode, "source": str(spec.source or ""),
         "parameters": {k: list(v) for k, v in spec.parameters.items()},
